@@ -1,0 +1,151 @@
+"""Plant parameters (Table 1 by default) and the state layout of CONVENTIONS.md."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Tuple
+
+from . import table1
+
+
+class ParameterError(ValueError):
+    """A parameter value is invalid; the message names the field and the value."""
+
+
+def _as_tuple(value, name: str, length: int, cast=float) -> tuple:
+    if isinstance(value, (int, float)):
+        value = (value,) * length
+    try:
+        value = tuple(cast(v) for v in value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name}={value!r}: expected {length} numbers") from exc
+    if len(value) != length:
+        raise ParameterError(f"{name}={value!r}: expected {length} values (one per link), got {len(value)}")
+    return value
+
+
+def _check_finite(name: str, value) -> None:
+    for v in (value if isinstance(value, tuple) else (value,)):
+        if not math.isfinite(v):
+            raise ParameterError(f"{name}={value!r}: must be finite")
+
+
+@dataclass(frozen=True)
+class PlantParameters:
+    """Physical parameters of the planar space robot (Eqs. 1-8).
+
+    Defaults are the paper's Table 1 (two links, two modes each). Per-link fields are tuples of
+    length n = len(lengths); a scalar given for a per-link field is broadcast. Validated on
+    construction: every error names the offending field and value.
+
+    Hubs (optional, default zero as in the paper): a hub at joint O_i has mass hub_mass[i-1]
+    at O_i and inertia hub_inertia[i-1] rotating with theta_i.
+    Modal damping (optional, default zero): ratio zeta per flexible coordinate
+    [xi_1_1 .. xi_n_kn, chi]; the damping force on coordinate j is 2 zeta_j sqrt(K_jj M0_jj)
+    delta_j', M0_jj the diagonal of the mass matrix at the zero state.
+    """
+
+    l0: float = table1.L0
+    lengths: Tuple[float, ...] = table1.LINK_LENGTHS
+    m0: float = table1.M0
+    J0: float = table1.J0
+    rho: Tuple[float, ...] = table1.RHO
+    EI: Tuple[float, ...] = table1.EI
+    k_chi: float = table1.K_CHI
+    modes: Tuple[int, ...] = table1.MODES
+    hub_mass: Tuple[float, ...] = None
+    hub_inertia: Tuple[float, ...] = None
+    modal_damping: Tuple[float, ...] = None
+
+    def __post_init__(self):
+        set_ = lambda k, v: object.__setattr__(self, k, v)
+        try:
+            lengths = tuple(float(v) for v in (self.lengths if not isinstance(self.lengths, (int, float)) else (self.lengths,)))
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"lengths={self.lengths!r}: expected numbers") from exc
+        n = len(lengths)
+        if n < 1:
+            raise ParameterError(f"lengths={self.lengths!r}: need at least one link")
+        set_("lengths", lengths)
+        set_("rho", _as_tuple(self.rho, "rho", n))
+        set_("EI", _as_tuple(self.EI, "EI", n))
+        modes = _as_tuple(self.modes, "modes", n, cast=lambda v: v)
+        for i, k in enumerate(modes):
+            if isinstance(k, bool) or not float(k).is_integer() or k < 0:
+                raise ParameterError(f"modes[{i}]={k!r}: must be an integer >= 0")
+        set_("modes", tuple(int(k) for k in modes))
+        set_("hub_mass", _as_tuple(0.0 if self.hub_mass is None else self.hub_mass, "hub_mass", n))
+        set_("hub_inertia", _as_tuple(0.0 if self.hub_inertia is None else self.hub_inertia, "hub_inertia", n))
+        n_flex = sum(self.modes) + 1
+        set_("modal_damping", _as_tuple(0.0 if self.modal_damping is None else self.modal_damping,
+                                        "modal_damping", n_flex))
+        for name in ("l0", "m0", "J0", "k_chi"):
+            set_(name, float(getattr(self, name)))
+        for f in fields(self):
+            _check_finite(f.name, getattr(self, f.name))
+        for name in ("l0", "m0", "J0", "k_chi"):
+            if getattr(self, name) <= 0:
+                raise ParameterError(f"{name}={getattr(self, name)!r}: must be > 0")
+        for name in ("lengths", "rho", "EI"):
+            for i, v in enumerate(getattr(self, name)):
+                if v <= 0:
+                    raise ParameterError(f"{name}[{i}]={v!r}: must be > 0")
+        for name in ("hub_mass", "hub_inertia", "modal_damping"):
+            for i, v in enumerate(getattr(self, name)):
+                if v < 0:
+                    raise ParameterError(f"{name}[{i}]={v!r}: must be >= 0")
+
+    @property
+    def n_links(self) -> int:
+        return len(self.lengths)
+
+    @property
+    def total_mass(self) -> float:
+        return self.m0 + sum(r * l for r, l in zip(self.rho, self.lengths)) + sum(self.hub_mass)
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Coordinate order of CONVENTIONS.md: x = [q0..qn, xi_1_1..xi_n_kn, chi].
+
+    The full state is [x, x'] (length 2 N). Slices are into x.
+    """
+
+    modes: Tuple[int, ...]
+    n_q: int = field(init=False)
+    n_xi: int = field(init=False)
+    n: int = field(init=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "n_q", len(self.modes) + 1)
+        object.__setattr__(self, "n_xi", sum(self.modes))
+        object.__setattr__(self, "n", self.n_q + self.n_xi + 1)
+
+    @property
+    def q(self) -> slice:
+        return slice(0, self.n_q)
+
+    @property
+    def xi(self) -> slice:
+        return slice(self.n_q, self.n_q + self.n_xi)
+
+    @property
+    def chi(self) -> int:
+        return self.n - 1
+
+    @property
+    def delta(self) -> slice:
+        """Fast coordinates delta = [xi; chi] (Eq. 9)."""
+        return slice(self.n_q, self.n)
+
+    def xi_of_link(self, i: int) -> slice:
+        """Modal coordinates of link i (1-based, as in the paper)."""
+        start = self.n_q + sum(self.modes[: i - 1])
+        return slice(start, start + self.modes[i - 1])
+
+    def names(self):
+        """Coordinate names, as the FMU interface spells them."""
+        names = [f"q{i}" for i in range(self.n_q)]
+        for i, k in enumerate(self.modes, start=1):
+            names += [f"xi{i}_{j}" for j in range(1, k + 1)]
+        return names + ["chi"]
