@@ -95,6 +95,17 @@ class PlantParameters:
                 if v < 0:
                     raise ParameterError(f"{name}[{i}]={v!r}: must be >= 0")
 
+    @classmethod
+    def for_structure(cls, modes, **overrides) -> "PlantParameters":
+        """Defaults for any number of links: link i takes Table 1's values of link min(i, 2)
+        (the paper has two links), with modes[i] modes."""
+        n = len(modes)
+        pick = lambda values: tuple(values[min(i, len(values) - 1)] for i in range(n))
+        kwargs = dict(lengths=pick(table1.LINK_LENGTHS), rho=pick(table1.RHO), EI=pick(table1.EI),
+                      modes=tuple(modes))
+        kwargs.update(overrides)
+        return cls(**kwargs)
+
     @property
     def n_links(self) -> int:
         return len(self.lengths)

@@ -1,0 +1,243 @@
+"""One base class for all our pythonfmu slaves: what pythonfmu 0.7 leaves out.
+
+- units on every Real and the `UnitDefinitions` they need; a description on every variable;
+- `ModelStructure`: `dependencies` on every output (the real direct-feedthrough lists) and
+  `InitialUnknowns` with their dependencies, so that `fmpy validate` passes;
+- full-state `fmi2GetFMUstate`/`fmi2SetFMUstate` and serialization by pickle (numpy arrays
+  included), returning copies;
+- parameter validation when initialization ends, and a `do_step` that never lets an exception
+  escape: a failure is logged with status error (naming the variable or parameter and the
+  time) and the step returns fmi2Discard instead of killing the host with fmi2Fatal.
+
+pythonfmu turns any Python exception into fmi2Fatal; for a bad parameter at
+`fmi2ExitInitializationMode` there is no other way to refuse, so that one raises after logging.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+import traceback
+from typing import Callable, Dict, Iterable, List, Optional, Sequence
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.fmi2slave import Fmi2Slave
+from pythonfmu.variables import Real
+from pythonfmu.default_experiment import DefaultExperiment
+
+# name -> exponents of SI base units (FMI 2.0 BaseUnit attributes)
+UNIT_DEFINITIONS: Dict[str, Dict[str, int]] = {
+    "1": {},
+    "s": {"s": 1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "1/s": {"s": -1},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "kg/m": {"kg": 1, "m": -1},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m2": {"kg": 1, "m": 3, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "J": {"kg": 1, "m": 2, "s": -2},
+    "kg.m2/s": {"kg": 1, "m": 2, "s": -1},
+}
+
+
+class StepFailure(Exception):
+    """A failure inside doStep that the FMU reports as fmi2Discard with an error log."""
+
+
+class SpaceRobotSlave(Fmi2Slave):
+    """Base of our FMUs. Subclasses register variables with `add_parameter`, `add_input`,
+    `add_output`, implement `_initialize` (validate parameters, build the pure model),
+    `_step(t, h)` and optionally `_compute_outputs()` (direct feedthrough, on read)."""
+
+    author = "space-robot-fmi"
+    license = "MIT"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=1e-3)
+    # Attributes (besides registered variables) that make up the full FMU state.
+    state_attributes: Sequence[str] = ()
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._units: Dict[str, str] = {}
+        self._output_deps: Dict[str, List[str]] = {}
+        self._initial_deps: Dict[str, Optional[List[str]]] = {}
+        self._parameters: List[str] = []
+        self._inputs: List[str] = []
+        self._outputs_dirty = True
+        self._initialized = False
+        self._failed = None
+        self.time = 0.0
+
+    # ------------------------------------------------------------------ registration
+    def _register(self, name, causality, unit, description, start=None, variability=None,
+                  initial=None, getter=None, setter=None):
+        if unit not in UNIT_DEFINITIONS:
+            raise KeyError(f"unit {unit!r} of {name!r} is not in UNIT_DEFINITIONS")
+        if not description:
+            raise ValueError(f"variable {name!r} needs a description")
+        var = Real(name, causality=causality, description=description, variability=variability,
+                   initial=initial, getter=getter, setter=setter, start=start)
+        self.register_variable(var, nested=False)
+        self._units[name] = unit
+        return var
+
+    def add_parameter(self, name: str, start: float, unit: str, description: str):
+        """A fixed parameter stored as attribute `name` (exact start value)."""
+        setattr(self, name, float(start))
+        self._parameters.append(name)
+        return self._register(name, Fmi2Causality.parameter, unit, description,
+                              variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
+                              getter=lambda n=name: getattr(self, n),
+                              setter=lambda v, n=name: setattr(self, n, float(v)))
+
+    def add_input(self, name: str, unit: str, description: str, index: int, start: float = 0.0):
+        """A continuous input stored in `self.u[index]` (a numpy array the subclass creates);
+        setting it marks the direct-feedthrough outputs stale."""
+        self._inputs.append(name)
+        self.u[index] = start
+
+        def set_and_mark(v, i=index):
+            self.u[i] = v
+            self._outputs_dirty = True
+
+        return self._register(name, Fmi2Causality.input, unit, description, start=float(start),
+                              variability=Fmi2Variability.continuous,
+                              getter=lambda i=index: self.u[i], setter=set_and_mark)
+
+    def add_output(self, name: str, unit: str, description: str, getter: Callable,
+                   depends_on: Iterable[str] = (), initial_depends_on: Optional[Iterable[str]] = None):
+        """A continuous output. `depends_on`: the inputs it depends on directly (its ModelStructure
+        dependencies; empty for states). `initial_depends_on`: the knowns (inputs, exact
+        parameters) it depends on at initialization; None means all parameters and its inputs."""
+        self._output_deps[name] = list(depends_on)
+        self._initial_deps[name] = None if initial_depends_on is None else list(initial_depends_on)
+        if self._output_deps[name]:
+            read = lambda g=getter: (self._refresh_outputs(), g())[1]
+        else:
+            read = getter
+        return self._register(name, Fmi2Causality.output, unit, description,
+                              variability=Fmi2Variability.continuous, initial=Fmi2Initial.calculated,
+                              getter=read)
+
+    # ------------------------------------------------------------------ model description
+    def to_xml(self, model_options: Dict[str, str] = dict()) -> Element:
+        root = super().to_xml(model_options)
+        index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
+        # UnitDefinitions go right after CoSimulation (FMI 2.0 schema order).
+        units = Element("UnitDefinitions")
+        for name in sorted(set(self._units.values())):
+            unit = SubElement(units, "Unit", {"name": name})
+            if UNIT_DEFINITIONS[name]:
+                SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNIT_DEFINITIONS[name].items()})
+        position = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(position, units)
+        for sv in root.find("ModelVariables"):
+            real = sv.find("Real")
+            if real is not None:
+                real.set("unit", self._units[sv.get("name")])
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = SubElement(structure, "Outputs")
+        initial = SubElement(structure, "InitialUnknowns")
+        for name, deps in self._output_deps.items():
+            SubElement(outputs, "Unknown", {"index": str(index[name]),
+                                            "dependencies": " ".join(str(index[d]) for d in deps)})
+        for name in self._output_deps:           # InitialUnknowns are listed in index order
+            deps = self._initial_deps[name]
+            if deps is None:
+                deps = self._output_deps[name] + self._parameters
+            SubElement(initial, "Unknown", {"index": str(index[name]),
+                                            "dependencies": " ".join(str(index[d]) for d in sorted(deps, key=index.get))})
+        return root
+
+    # ------------------------------------------------------------------ lifecycle
+    def exit_initialization_mode(self):
+        try:
+            self._build()
+            self._reset_state()
+        except Exception as exc:  # parameter errors name the parameter
+            self.log(f"{self.instance_name}: initialization rejected: {exc}", Fmi2Status.error)
+            raise
+        self._initialized = True
+        self._outputs_dirty = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._failed is not None:
+            self.log(f"{self.instance_name}: doStep after an earlier failure ({self._failed})", Fmi2Status.error)
+            return False
+        try:
+            if not (step_size > 0.0 and math.isfinite(step_size)):
+                raise StepFailure(f"communication step size {step_size!r} at t={current_time}: must be > 0 and finite")
+            self._check_inputs(current_time)
+            self._step(current_time, step_size)
+            self.time = current_time + step_size
+            self._outputs_dirty = True
+            return True
+        except StepFailure as exc:
+            self._failed = str(exc)
+        except Exception as exc:  # an unexpected bug: keep the host alive, say where
+            self._failed = f"{type(exc).__name__}: {exc} at t={current_time}"
+            self.log(traceback.format_exc(), Fmi2Status.error)
+        self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
+        return False
+
+    def _check_inputs(self, t: float):
+        if self._inputs and not np.isfinite(self.u).all():
+            bad = [f"{n}={self.u[i]!r}" for i, n in enumerate(self._inputs) if not np.isfinite(self.u[i])]
+            raise StepFailure(f"input {', '.join(bad)} at t={t}: inputs must be finite")
+
+    def _vr(self, name: str) -> int:
+        if not hasattr(self, "_vr_cache"):
+            self._vr_cache = {v.name: vr for vr, v in self.vars.items()}
+        return self._vr_cache[name]
+
+    def _refresh_outputs(self):
+        if self._outputs_dirty and self._initialized:
+            self._compute_outputs()
+            self._outputs_dirty = False
+
+    # hooks
+    def _build(self):
+        """Validate the parameters (raise naming the bad one) and build the pure model."""
+        raise NotImplementedError
+
+    def _reset_state(self):
+        """Set the internal state to its initial value from the parameters."""
+        raise NotImplementedError
+
+    def _step(self, t: float, h: float):
+        raise NotImplementedError
+
+    def _compute_outputs(self):
+        pass
+
+    # ------------------------------------------------------------------ FMU state
+    def _get_fmu_state(self):
+        state = {name: getattr(self, name) for name in self._parameters}
+        for name in tuple(self.state_attributes) + ("time", "_failed", "_initialized", "u"):
+            state[name] = getattr(self, name, None)
+        return copy.deepcopy(state)
+
+    def _set_fmu_state(self, state):
+        for name, value in copy.deepcopy(state).items():
+            setattr(self, name, value)
+        if self._initialized:
+            self._build()       # derived objects follow the restored parameters
+        self._outputs_dirty = True
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes):
+        return pickle.loads(state)

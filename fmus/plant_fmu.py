@@ -1,0 +1,136 @@
+"""FMU `SpaceRobotPlant`: a thin wrapper over plant/ (CONVENTIONS.md interface).
+
+Inputs tau0..taun (N m); outputs the state q, dq, xi, dxi, chi, dchi (no direct feedthrough)
+plus the total energy and the angular momentum about the centre of mass, for validation.
+Parameters: every Table 1 plant value, optional hubs and modal damping, the initial state, and
+the integrator's substep fraction. `doStep` integrates Eq. 8 with the torques held (RK4 with a
+substep from the highest natural frequency, plant/integrator.py).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from fmus.base import SpaceRobotSlave, StepFailure
+from plant import table1
+from plant.integrator import SUBSTEP_FRACTION, PlantIntegrator
+from plant.model import SpaceRobotModel
+from plant.parameters import ParameterError, PlantParameters, StateLayout
+
+# A state this large means the integration has diverged (the plant has no such motion).
+DIVERGENCE_LIMIT = 1e6
+
+
+class SpaceRobotPlant(SpaceRobotSlave):
+    """Planar free-floating space robot with elastic base and flexible links (Eqs. 1-8)."""
+
+    description = "Planar free-floating space robot, elastic base, flexible links (assumed modes)"
+    MODES = table1.MODES                       # structure: fixed when the FMU is built
+    state_attributes = ("y",)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        defaults = PlantParameters.for_structure(self.MODES)
+        self.layout = lay = StateLayout(defaults.modes)
+        n = defaults.n_links
+        self.u = np.zeros(lay.n_q)
+        self.y = np.zeros(2 * lay.n)
+
+        P = self.add_parameter
+        P("l0", defaults.l0, "m", "Distance O0-O1, base centre to joint 1, at chi = 0")
+        P("m0", defaults.m0, "kg", "Base mass")
+        P("J0", defaults.J0, "kg.m2", "Base moment of inertia about its centre of mass")
+        P("k_chi", defaults.k_chi, "N/m", "Base spring stiffness")
+        for i in range(1, n + 1):
+            P(f"l{i}", defaults.lengths[i - 1], "m", f"Length of link {i}")
+            P(f"rho{i}", defaults.rho[i - 1], "kg/m", f"Linear density of link {i}")
+            P(f"EI{i}", defaults.EI[i - 1], "N.m2", f"Bending stiffness of link {i}")
+            P(f"hub_mass{i}", 0.0, "kg", f"Hub mass at joint {i} (0 in the paper)")
+            P(f"hub_inertia{i}", 0.0, "kg.m2", f"Hub inertia at joint {i}, rotating with link {i} (0 in the paper)")
+        self._flex_names = lay.names()[lay.n_q:]
+        for name in self._flex_names:
+            P(f"zeta_{name}", 0.0, "1", f"Modal damping ratio of {name} (0 in the paper)")
+        P("substep_fraction", SUBSTEP_FRACTION, "1",
+          "Integrator substep times the highest natural frequency (RK4; 0.05 keeps 1e-4 accuracy)")
+
+        names = lay.names()
+        self._init_names = []
+        for k, name in enumerate(names):
+            unit = "rad" if k < lay.n_q else "m"
+            # Table 1's q(0) for the paper's structure; zero otherwise (other sizes have no paper values).
+            start = table1.Q_INITIAL[k] if (k < lay.n_q and n == len(table1.LINK_LENGTHS)) else (
+                table1.CHI_INITIAL if name == "chi" else 0.0)
+            P(f"{name}_start", start, unit, f"Initial value of {name}")
+            self._init_names.append(f"{name}_start")
+        for k, name in enumerate(names):
+            unit = "rad/s" if k < lay.n_q else "m/s"
+            P(f"d{name}_start", 0.0, unit, f"Initial value of d{name}/dt")
+            self._init_names.append(f"d{name}_start")
+
+        for i in range(lay.n_q):
+            self.add_input(f"tau{i}", "N.m", f"Torque on q{i} ({'base' if i == 0 else f'joint {i}'}, Eq. 8)", index=i)
+
+        N = lay.n
+        for k, name in enumerate(names):
+            unit = "rad" if k < lay.n_q else "m"
+            self.add_output(name, unit, f"Generalized coordinate {name}",
+                            getter=lambda k=k: self._state_value(k), initial_depends_on=[self._init_names[k]])
+        for k, name in enumerate(names):
+            unit = "rad/s" if k < lay.n_q else "m/s"
+            self.add_output(f"d{name}", unit, f"Time derivative of {name}",
+                            getter=lambda k=k: self._state_value(N + k), initial_depends_on=[self._init_names[N + k]])
+        self.add_output("energy", "J", "Total energy T + U (Eqs. 6-7)", getter=self._energy)
+        self.add_output("angular_momentum", "kg.m2/s", "Angular momentum about the system centre of mass",
+                        getter=self._momentum)
+
+    # ------------------------------------------------------------------ hooks
+    def _parameters_object(self) -> PlantParameters:
+        n = len(self.MODES)
+        get = lambda fmt: tuple(getattr(self, fmt.format(i)) for i in range(1, n + 1))
+        return PlantParameters(l0=self.l0, lengths=get("l{}"), m0=self.m0, J0=self.J0, rho=get("rho{}"),
+                               EI=get("EI{}"), k_chi=self.k_chi, modes=self.MODES,
+                               hub_mass=get("hub_mass{}"), hub_inertia=get("hub_inertia{}"),
+                               modal_damping=tuple(getattr(self, f"zeta_{s}") for s in self._flex_names))
+
+    def _build(self):
+        params = self._parameters_object()
+        if not (0.0 < self.substep_fraction <= 1.0):
+            raise ParameterError(f"substep_fraction={self.substep_fraction!r}: must be in (0, 1]")
+        for name in self._init_names:
+            if not np.isfinite(getattr(self, name)):
+                raise ParameterError(f"{name}={getattr(self, name)!r}: must be finite")
+        self.model = SpaceRobotModel(params)
+        x0 = np.array([getattr(self, n) for n in self._init_names[: self.layout.n]])
+        self.integrator = PlantIntegrator(self.model, x_ref=np.where(np.arange(x0.size) < self.layout.n_q, x0, 0.0),
+                                          substep_fraction=self.substep_fraction)
+
+    def _reset_state(self):
+        self.y = np.array([getattr(self, n) for n in self._init_names], dtype=float)
+
+    def _step(self, t, h):
+        y = self.integrator.step(self.y, self.u, h)
+        if not np.all(np.abs(y) < DIVERGENCE_LIMIT):
+            bad = int(np.argmax(~(np.abs(y) < DIVERGENCE_LIMIT)))
+            names = self.layout.names()
+            name = names[bad] if bad < len(names) else "d" + names[bad - len(names)]
+            raise StepFailure(f"plant state diverged: {name}={y[bad]!r} at t={t + h} "
+                              f"(communication step {h} too large for the closed loop?)")
+        self.y = y
+
+    def _state_value(self, k):
+        # Before initialization ends, the outputs are the initial-state parameters.
+        return self.y[k] if self._initialized else getattr(self, self._init_names[k])
+
+    def _ensure_model(self):
+        if not self._initialized:
+            self._build()
+            self._reset_state()
+
+    def _energy(self):
+        self._ensure_model()
+        N = self.layout.n
+        return self.model.energy(self.y[:N], self.y[N:])
+
+    def _momentum(self):
+        self._ensure_model()
+        N = self.layout.n
+        return self.model.angular_momentum(self.y[:N], self.y[N:])
