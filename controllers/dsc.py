@@ -1,0 +1,243 @@
+"""Anti-dead-zone adaptive fuzzy dynamic surface controller of the slow subsystem
+(Eqs. 24-27, 29-31, 34-36).
+
+    s1 = v1 - q_d                                   (Eq. 24)
+    v2~ = q_d' - c1 s1                              (Eq. 25)
+    eta2 v2d' + v2d = v2~,  v2d(0) = v2~(0)         (Eq. 26)
+    s2 = v2 - v2d                                   (Eq. 27)
+    tau_c = -c2 s2 - s1 - W^T O(A) - mu + h_ss^(v1, v2) v2d + M_ss^(v1) v2d'     (Eq. 34)
+    W' = beta1 O(A) s2^T - lambda1 W                (Eq. 35)
+    mu' = beta2 s2 - lambda2 mu                     (Eq. 36)
+
+with v1 = q, v2 = q', A = [v1; v2; q_d; q_d'] and M_ss^, h_ss^ the rigid model of a NOMINAL plant
+(Eq. 20). The controller state is one flat array [v2d (n+1), W (gamma x (n+1), row-major),
+mu (n+1)]. With `use_approximator=False` (the paper's DSC-woAFA) the W and mu terms are off
+and their states stay zero.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Optional
+
+import numpy as np
+
+from plant import table1
+from plant.parameters import ParameterError, PlantParameters
+
+from . import chosen_values as cv
+from .fuzzy import FuzzyBasis
+from .rigid import FastRigidModel
+
+
+def nominal_plant_parameters(true: PlantParameters | None = None) -> PlantParameters:
+    """The controller's nominal plant: the true (Table 1) plant with the inertia errors of
+    chosen_values (NOMINAL_MASS_FACTOR on m0 and rho, NOMINAL_INERTIA_FACTOR on J0)."""
+    true = PlantParameters() if true is None else true
+    return replace(true, m0=true.m0 * cv.NOMINAL_MASS_FACTOR,
+                   rho=tuple(r * cv.NOMINAL_MASS_FACTOR for r in true.rho),
+                   J0=true.J0 * cv.NOMINAL_INERTIA_FACTOR)
+
+
+def _positive(name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name}={value!r}: expected a number") from exc
+    if not (math.isfinite(v) and v > 0):
+        raise ParameterError(f"{name}={value!r}: must be finite and > 0")
+    return v
+
+
+@dataclass(frozen=True)
+class SlowControllerParameters:
+    """Gains of Eqs. 25-36 (Table 1), eta2 and the fuzzy rules (chosen_values), the nominal
+    model, and the DSC-wAFA / DSC-woAFA switch. Validated: errors name the field."""
+
+    c1: float = table1.C1
+    c2: float = table1.C2
+    eta2: float = cv.ETA2
+    beta1: float = table1.BETA1
+    beta2: object = table1.BETA2          # scalar or one value per coordinate (n+1)
+    lambda1: float = table1.LAMBDA1
+    lambda2: float = table1.LAMBDA2
+    n_rules: int = table1.N_RULES
+    fuzzy_centres: object = None          # None: n_rules scalars evenly over FUZZY_CENTRE_RANGE
+    fuzzy_widths: object = cv.FUZZY_WIDTH
+    use_approximator: bool = True
+    nominal_plant: Optional[PlantParameters] = None
+
+    def __post_init__(self):
+        set_ = lambda k, v: object.__setattr__(self, k, v)
+        for name in ("c1", "c2", "eta2", "beta1", "lambda1", "lambda2"):
+            set_(name, _positive(name, getattr(self, name)))
+        nr = self.n_rules
+        if isinstance(nr, bool) or not isinstance(nr, (int, np.integer)) or nr < 1:
+            raise ParameterError(f"n_rules={nr!r}: must be an integer >= 1")
+        set_("n_rules", int(nr))
+        nom = nominal_plant_parameters() if self.nominal_plant is None else self.nominal_plant
+        if not isinstance(nom, PlantParameters):
+            raise ParameterError(f"nominal_plant={nom!r}: must be a PlantParameters")
+        set_("nominal_plant", nom)
+        n1 = nom.n_links + 1
+        b2 = self.beta2
+        if np.ndim(b2) == 0:
+            b2 = (_positive("beta2", b2),) * n1
+        else:
+            b2 = tuple(_positive(f"beta2[{i}]", v) for i, v in enumerate(b2))
+            if len(b2) != n1:
+                raise ParameterError(f"beta2={self.beta2!r}: expected a scalar or {n1} values")
+        set_("beta2", b2)
+        if self.fuzzy_centres is None:
+            lo, hi = cv.FUZZY_CENTRE_RANGE
+            centres = tuple(np.linspace(lo, hi, self.n_rules)) if self.n_rules > 1 else ((lo + hi) / 2,)
+        else:
+            centres = self.fuzzy_centres
+        try:
+            arr = np.asarray(centres, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"fuzzy_centres={centres!r}: expected numbers") from exc
+        if arr.ndim not in (1, 2) or arr.shape[0] != self.n_rules:
+            raise ParameterError(f"fuzzy_centres shape {arr.shape}: expected ({self.n_rules},) or "
+                                 f"({self.n_rules}, {4 * n1})")
+        if arr.ndim == 2 and arr.shape[1] != 4 * n1:
+            raise ParameterError(f"fuzzy_centres shape {arr.shape}: expected ({self.n_rules}, {4 * n1})")
+        set_("fuzzy_centres", tuple(map(tuple, arr)) if arr.ndim == 2 else tuple(arr))
+        w = np.asarray(self.fuzzy_widths, dtype=float)
+        if not (np.all(np.isfinite(w)) and np.all(w > 0)):
+            raise ParameterError(f"fuzzy_widths={self.fuzzy_widths!r}: must be finite and > 0")
+        set_("fuzzy_widths", float(w) if w.ndim == 0 else (tuple(map(tuple, w)) if w.ndim == 2 else tuple(w)))
+        set_("use_approximator", bool(self.use_approximator))
+
+    @property
+    def n_links(self) -> int:
+        return self.nominal_plant.n_links
+
+
+def _int_exp(a: float, b: float, h: float) -> float:
+    """int_0^h exp(-a (h - s)) exp(-b s) ds, without cancellation or overflow (a, b >= 0)."""
+    d = abs(a - b) * h
+    phi1 = 1.0 - 0.5 * d if d < 1e-8 else -math.expm1(-d) / d       # (1 - e^-d)/d
+    return math.exp(-min(a, b) * h) * h * phi1
+
+
+class SlowController:
+    """The slow controller with explicit state (see module docstring).
+
+    All methods take the state and the inputs (q, q', q_d, q_d') and are pure (no hidden state
+    except caches of constants), so the FMU, the monolithic ODE and the tests share them.
+    """
+
+    def __init__(self, params: SlowControllerParameters | None = None, n_links: int | None = None):
+        self.params = p = SlowControllerParameters() if params is None else params
+        if n_links is not None and n_links != p.n_links:
+            raise ParameterError(f"n_links={n_links!r}: the nominal plant has {p.n_links} links")
+        n1 = p.n_links + 1
+        self.n_q = n1
+        self.n_rules = g = p.n_rules
+        self.n_state = n1 + g * n1 + n1
+        self.rigid = FastRigidModel(p.nominal_plant)
+        self.basis = FuzzyBasis(p.fuzzy_centres, p.fuzzy_widths, dim=4 * n1)
+        self._beta2 = np.array(p.beta2)
+        self._sl_v2d = slice(0, n1)
+        self._sl_W = slice(n1, n1 + g * n1)
+        self._sl_mu = slice(n1 + g * n1, self.n_state)
+        self._A = np.empty(4 * n1)
+        self._h_cache = None
+
+    # -------------------------------------------------------------- state access
+    def split(self, state):
+        """Views (v2d, W (gamma, n+1), mu) into a state vector."""
+        return (state[self._sl_v2d], state[self._sl_W].reshape(self.n_rules, self.n_q), state[self._sl_mu])
+
+    def initial_state(self, q, dq, qd, dqd) -> np.ndarray:
+        """v2d(0) = v2~(0) (Eq. 26), W(0) = 0, mu(0) = 0."""
+        x = np.zeros(self.n_state)
+        x[self._sl_v2d] = np.asarray(dqd, float) - self.params.c1 * (np.asarray(q, float) - qd)
+        return x
+
+    def fuzzy_input(self, q, dq, qd, dqd) -> np.ndarray:
+        """A = [v1; v2; q_d; q_d'] (Eq. 29)."""
+        n1, A = self.n_q, self._A
+        A[:n1], A[n1:2 * n1], A[2 * n1:3 * n1], A[3 * n1:] = q, dq, qd, dqd
+        return A.copy()
+
+    def _surfaces(self, state, q, dq, qd, dqd):
+        p = self.params
+        s1 = q - qd                                    # Eq. 24
+        v2t = dqd - p.c1 * s1                          # Eq. 25
+        v2d = state[self._sl_v2d]
+        s2 = dq - v2d                                  # Eq. 27
+        return s1, v2t, v2d, s2
+
+    # -------------------------------------------------------------- Eq. 34
+    def output(self, state, q, dq, qd, dqd) -> np.ndarray:
+        """tau_c of Eq. 34 (before the dead zone), with v2d' = (v2~ - v2d) / eta2 (Eq. 26)."""
+        p = self.params
+        q = np.asarray(q, float); dq = np.asarray(dq, float)
+        qd = np.asarray(qd, float); dqd = np.asarray(dqd, float)
+        s1, v2t, v2d, s2 = self._surfaces(state, q, dq, qd, dqd)
+        dv2d = (v2t - v2d) / p.eta2
+        M, hw = self.rigid.M_and_hw(q, dq, v2d)
+        tau = hw + M @ dv2d - p.c2 * s2 - s1
+        if p.use_approximator:
+            O = self.basis(self.fuzzy_input(q, dq, qd, dqd))
+            tau -= O @ state[self._sl_W].reshape(self.n_rules, self.n_q) + state[self._sl_mu]
+        return tau
+
+    # -------------------------------------------------------------- Eqs. 26, 35, 36
+    def derivatives(self, state, q, dq, qd, dqd) -> np.ndarray:
+        """d/dt of [v2d, W, mu]: Eq. 26, Eq. 35, Eq. 36 (W, mu frozen at zero without the
+        approximator)."""
+        p = self.params
+        q = np.asarray(q, float); dq = np.asarray(dq, float)
+        s1, v2t, v2d, s2 = self._surfaces(state, q, dq, qd, dqd)
+        d = np.zeros(self.n_state)
+        d[self._sl_v2d] = (v2t - v2d) / p.eta2
+        if p.use_approximator:
+            O = self.basis(self.fuzzy_input(q, dq, qd, dqd))
+            W = state[self._sl_W].reshape(self.n_rules, self.n_q)
+            d[self._sl_W] = (p.beta1 * np.outer(O, s2) - p.lambda1 * W).ravel()
+            d[self._sl_mu] = self._beta2 * s2 - p.lambda2 * state[self._sl_mu]
+        return d
+
+    def _step_constants(self, h):
+        c = self._h_cache
+        if c is not None and c[0] == h:
+            return c[1]
+        p = self.params
+        r = 1.0 / p.eta2
+        consts = (math.exp(-r * h),
+                  math.exp(-p.lambda1 * h), _int_exp(p.lambda1, 0.0, h), _int_exp(p.lambda1, r, h),
+                  math.exp(-p.lambda2 * h), _int_exp(p.lambda2, 0.0, h), _int_exp(p.lambda2, r, h))
+        self._h_cache = (h, consts)
+        return consts
+
+    def update(self, state, q, dq, qd, dqd, h) -> np.ndarray:
+        """State at t + h with the inputs held over [t, t + h], in closed form (any h >= 0).
+
+        With the inputs held, v2~ is constant, so Eq. 26 gives
+            v2d(s) = v2~ + (v2d(t) - v2~) e^{-s/eta2},  s2(s) = a + b e^{-s/eta2},
+            a = q' - v2~, b = v2~ - v2d(t);
+        O(A) is constant, and Eqs. 35-36 are linear with that forcing:
+            W(t+h) = e^{-lambda1 h} W + beta1 O (a I(lambda1, 0) + b I(lambda1, 1/eta2))^T,
+            I(l, r) = int_0^h e^{-l (h - s)} e^{-r s} ds   (same for mu with lambda2, beta2).
+        """
+        p = self.params
+        h = float(h)
+        q = np.asarray(q, float); dq = np.asarray(dq, float)
+        s1, v2t, v2d, s2 = self._surfaces(state, q, dq, qd, dqd)
+        ef, eW, IW0, IWr, em, Im0, Imr = self._step_constants(h)
+        new = np.empty(self.n_state)
+        new[self._sl_v2d] = v2t + (v2d - v2t) * ef
+        if p.use_approximator:
+            a = dq - v2t
+            b = v2t - v2d
+            O = self.basis(self.fuzzy_input(q, dq, qd, dqd))
+            new[self._sl_W] = (eW * state[self._sl_W].reshape(self.n_rules, self.n_q)
+                               + p.beta1 * np.outer(O, a * IW0 + b * IWr)).ravel()
+            new[self._sl_mu] = em * state[self._sl_mu] + self._beta2 * (a * Im0 + b * Imr)
+        else:
+            new[self._sl_W] = state[self._sl_W]
+            new[self._sl_mu] = state[self._sl_mu]
+        return new

@@ -1,0 +1,232 @@
+"""Linear quadratic regulator of the fast subsystem (Eqs. 14, 16-18, 55-58).
+
+Time scales. Eq. 55, dP/dvarpi = A P + B tau_f, is written in the FAST time varpi = t / eps
+(Eqs. 17-18), so in real time dP/dt = (A P + B tau_f) / eps, and a closed-loop eigenvalue
+lambda of A - B K is lambda / eps rad/s in real time (eps = 0.0447 s^(1/2)... dimensionally
+eps^2 = 1 / min k; numerically 1/eps = 22.4 in the paper's units).
+
+- `continuous_lqr(A, B, Q, R)`: the paper's design (Eqs. 56-58) on (A, B) as given. Because the
+  real-time system (A/eps, B/eps) with the real-time cost int (P'QP + u'Ru) dvarpi =
+  int (P'(Q/eps)P + u'(R/eps)u) dt has the Riccati equation of Eq. 58 divided by eps, the gain
+  K = R^-1 B^T Xi and Xi are the same in both time scales: a continuous gain needs no rescaling.
+- `discrete_lqr(A, B, Q, R, Ts, eps)`: for a controller sampled every Ts seconds of REAL time
+  with a zero-order hold on tau_f: the real-time plant (A/eps, B/eps) is discretized exactly
+  (ZOH), and the continuous real-time cost (Q/eps, R/eps) is integrated exactly over each
+  sample period (Van Loan), giving Q_d, R_d and the cross term N_d. With that scaling the
+  discrete Riccati solution tends to the continuous Xi as Ts -> 0, and K_d -> K.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from scipy.linalg import expm, solve_continuous_are, solve_discrete_are
+
+from plant import table1
+from plant.model import SpaceRobotModel
+from plant.parameters import ParameterError, PlantParameters
+from plant.singular_perturbation import RigidModel
+
+from . import chosen_values as cv
+
+DESIGNS = ("continuous", "discrete")
+
+
+def continuous_lqr(A, B, Q, R):
+    """K, Xi with Xi A + A^T Xi - Xi B R^-1 B^T Xi + Q = 0 (Eq. 58), K = R^-1 B^T Xi (Eq. 57).
+    The gain is valid in the time scale of (A, B) and, by the argument of the module
+    docstring, also for the same system written in real time."""
+    A, B, Q, R = (np.atleast_2d(np.asarray(m, float)) for m in (A, B, Q, R))
+    Xi = solve_continuous_are(A, B, Q, R)
+    Xi = 0.5 * (Xi + Xi.T)
+    K = np.linalg.solve(R, B.T @ Xi)
+    return K, Xi
+
+
+def zoh_cost(Ac, Bc, Qc, Rc, Ts):
+    """Exact ZOH discretization of x' = Ac x + Bc u and of the cost int (x'Qc x + u'Rc u) dt
+    over one period (Van Loan): returns Ad, Bd, Qd, Rd, Nd (cost x'Qd x + 2 x'Nd u + u'Rd u)."""
+    nx, nu = Bc.shape
+    n = nx + nu
+    F = np.zeros((n, n))
+    F[:nx, :nx] = Ac
+    F[:nx, nx:] = Bc
+    W = np.zeros((n, n))
+    W[:nx, :nx] = Qc
+    W[nx:, nx:] = Rc
+    G = np.zeros((2 * n, 2 * n))
+    G[:n, :n] = -F.T
+    G[:n, n:] = W
+    G[n:, n:] = F
+    E = expm(G * Ts)
+    Phi = E[n:, n:]
+    Wd = Phi.T @ E[:n, n:]
+    Wd = 0.5 * (Wd + Wd.T)
+    return Phi[:nx, :nx], Phi[:nx, nx:], Wd[:nx, :nx], Wd[nx:, nx:], Wd[:nx, nx:]
+
+
+def discrete_lqr(A, B, Q, R, Ts, eps: float = 1.0):
+    """Sampled-data LQR for a controller holding tau_f over Ts seconds of real time.
+
+    (A, B) are in the fast time varpi = t/eps of Eq. 55 (give eps = 1 for a system already in
+    real time). Returns K_d (u_k = -K_d P_k) and the discrete Riccati solution Xi_d, which tends
+    to the continuous Xi of Eq. 58 as Ts -> 0 (cost scaling in the module docstring)."""
+    A, B, Q, R = (np.atleast_2d(np.asarray(m, float)) for m in (A, B, Q, R))
+    Ad, Bd, Qd, Rd, Nd = zoh_cost(A / eps, B / eps, Q / eps, R / eps, Ts)
+    Xi = solve_discrete_are(Ad, Bd, Qd, Rd, s=Nd)
+    Xi = 0.5 * (Xi + Xi.T)
+    K = np.linalg.solve(Rd + Bd.T @ Xi @ Bd, Bd.T @ Xi @ Ad + Nd.T)
+    return K, Xi
+
+
+def _weight(name, value, size, definite):
+    M = np.asarray(value, dtype=float)
+    if M.ndim == 0:
+        M = float(M) * np.eye(size)
+    elif M.ndim == 1:
+        M = np.diag(M)
+    if M.shape != (size, size):
+        raise ParameterError(f"{name}: shape {M.shape}, expected ({size}, {size})")
+    if not np.all(np.isfinite(M)):
+        raise ParameterError(f"{name}={value!r}: must be finite")
+    if not np.allclose(M, M.T, rtol=1e-12, atol=1e-14 * max(1.0, np.abs(M).max())):
+        raise ParameterError(f"{name}: must be symmetric")
+    ev = np.linalg.eigvalsh(M)
+    tol = 1e-12 * max(1.0, np.abs(ev).max())
+    if definite and ev.min() <= tol:
+        raise ParameterError(f"{name}: must be positive definite (min eigenvalue {ev.min():.3g})")
+    if not definite and ev.min() < -tol:
+        raise ParameterError(f"{name}: must be positive semi-definite (min eigenvalue {ev.min():.3g})")
+    return M
+
+
+@dataclass(frozen=True)
+class FastControllerParameters:
+    """LQR weights (Table 1: Q = I, R = I), the design and its sample period, gain scheduling,
+    and the model the gain is computed from.
+
+    nominal_plant defaults to the TRUE plant (Table 1): the vibration controller is designed
+    from the flexible model (stiffnesses, mode shapes, N blocks, eps), which the paper treats
+    as known; the paper's robustness claim concerns the slow controller's inertia parameters.
+    reschedule_interval: 0 = gain fixed at the design configuration, > 0 = recomputed at the
+    current q every reschedule_interval seconds (gain scheduling).
+    """
+
+    Q: object = table1.LQR_Q
+    R: object = table1.LQR_R
+    design: str = "continuous"
+    sample_period: float = cv.FAST_SAMPLE_PERIOD
+    reschedule_interval: float = 0.0
+    nominal_plant: Optional[PlantParameters] = None
+
+    def __post_init__(self):
+        set_ = lambda k, v: object.__setattr__(self, k, v)
+        nom = PlantParameters() if self.nominal_plant is None else self.nominal_plant
+        if not isinstance(nom, PlantParameters):
+            raise ParameterError(f"nominal_plant={nom!r}: must be a PlantParameters")
+        set_("nominal_plant", nom)
+        if self.design not in DESIGNS:
+            raise ParameterError(f"design={self.design!r}: must be one of {DESIGNS}")
+        nd = sum(nom.modes) + 1
+        n1 = nom.n_links + 1
+        Qm = _weight("Q", self.Q, 2 * nd, definite=False)
+        Rm = _weight("R", self.R, n1, definite=True)
+        set_("Q", Qm if np.ndim(self.Q) else float(self.Q))
+        set_("R", Rm if np.ndim(self.R) else float(self.R))
+        set_("_Qm", Qm)
+        set_("_Rm", Rm)
+        for name in ("sample_period", "reschedule_interval"):
+            v = getattr(self, name)
+            try:
+                v = float(v)
+            except (TypeError, ValueError) as exc:
+                raise ParameterError(f"{name}={v!r}: expected a number") from exc
+            if not math.isfinite(v) or v < 0 or (name == "sample_period" and v == 0):
+                raise ParameterError(f"{name}={v!r}: must be finite and {'> 0' if name == 'sample_period' else '>= 0'}")
+            set_(name, v)
+
+    @property
+    def Q_matrix(self) -> np.ndarray:
+        return self._Qm.copy()
+
+    @property
+    def R_matrix(self) -> np.ndarray:
+        return self._Rm.copy()
+
+
+class FastController:
+    """tau_f = -K P (Eq. 57), P = [z - z_bar; eps z'] from the plant's delta, delta'
+    (Eqs. 14, 16), z = delta / eps^2, with z_bar of Eq. 14 using the slow command tau_c in
+    place of tau_s (CONVENTIONS.md: the dead zone is unknown to the controllers)."""
+
+    def __init__(self, params: FastControllerParameters | None = None, q_design=None):
+        self.params = p = FastControllerParameters() if params is None else params
+        self.model = SpaceRobotModel(p.nominal_plant)
+        self.rigid = RigidModel(self.model)
+        lay = self.model.layout
+        self.n_q = lay.n_q
+        self.n_delta = lay.n - lay.n_q
+        self.eps = self.rigid.eps
+        self._inv_eps = 1.0 / self.eps
+        self._inv_eps2 = 1.0 / self.eps**2
+        Kt = self.rigid.K_tilde
+        if not np.allclose(Kt, np.diag(np.diag(Kt))):
+            raise ValueError("K_tilde is expected diagonal (modal stiffness)")
+        self._inv_Ktilde = 1.0 / np.diag(Kt)
+        self._x = np.zeros(lay.n)
+        self._v = np.zeros(lay.n)
+        q_design = np.asarray(table1.Q_DESIRED if q_design is None else q_design, float)
+        self.q_design = q_design
+        self._next_reschedule = p.reschedule_interval if p.reschedule_interval > 0 else math.inf
+        self.n_reschedules = 0
+        self.design_at(q_design)
+
+    def gain_at(self, q):
+        """(K, Xi, FastSubsystem) of the chosen design at configuration q."""
+        p = self.params
+        fs = self.rigid.fast_subsystem(np.asarray(q, float))
+        if p.design == "continuous":
+            K, Xi = continuous_lqr(fs.A, fs.B, p._Qm, p._Rm)
+        else:
+            K, Xi = discrete_lqr(fs.A, fs.B, p._Qm, p._Rm, p.sample_period, self.eps)
+        return K, Xi, fs
+
+    def design_at(self, q):
+        self.K, self.Xi, self.fast_subsystem = self.gain_at(q)
+        self._K = np.ascontiguousarray(self.K)
+
+    def maybe_reschedule(self, t, q) -> bool:
+        """Recompute the gain at q if t has reached the next multiple of reschedule_interval."""
+        if t + 1e-12 < self._next_reschedule:
+            return False
+        T = self.params.reschedule_interval
+        self.design_at(q)
+        self.n_reschedules += 1
+        self._next_reschedule = (math.floor(t / T + 1e-9) + 1) * T
+        return True
+
+    def z_bar(self, q, dq, tau_c) -> np.ndarray:
+        """Eq. 14 in the equivalent Schur form z_bar = K~^-1 [M_fs M_ss^-1 (c_s - tau) - c_f]
+        (since N_ff^-1 N_fs = -M_fs M_ss^-1 and N_ff^-1 (N c)_f = c_f - M_fs M_ss^-1 c_s), with
+        M and c at (q, q', delta = 0, delta' = 0)."""
+        n1 = self.n_q
+        x, v = self._x, self._v
+        x[:n1] = q
+        v[:n1] = dq
+        M, c = self.model.mass_and_velocity_terms(x, v)
+        y = np.linalg.solve(M[:n1, :n1], c[:n1] - tau_c)
+        return (M[n1:, :n1] @ y - c[n1:]) * self._inv_Ktilde
+
+    def fast_state(self, q, dq, delta, ddelta, tau_c) -> np.ndarray:
+        """P = [delta/eps^2 - z_bar; delta'/eps] (Eq. 16)."""
+        zb = self.z_bar(q, dq, tau_c)
+        return np.concatenate((np.asarray(delta, float) * self._inv_eps2 - zb,
+                               np.asarray(ddelta, float) * self._inv_eps))
+
+    def output(self, q, dq, delta, ddelta, tau_c, t=None) -> np.ndarray:
+        """tau_f = -K P (Eq. 57). If t is given, the gain is first rescheduled when due."""
+        if t is not None:
+            self.maybe_reschedule(t, q)
+        return -(self._K @ self.fast_state(q, dq, delta, ddelta, np.asarray(tau_c, float)))

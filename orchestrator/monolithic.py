@@ -1,0 +1,205 @@
+"""Monolithic continuous-time closed loop: plant (Eq. 8) + slow DSC controller (Eqs. 24-36) +
+fast LQR (Eqs. 14, 55-57) + dead-zone actuator (Eqs. 19-22) as ONE ODE, solved with a stiff
+`scipy.integrate.solve_ivp` method. This is the setting the paper's equations describe, and
+the reference the co-simulations are compared with.
+
+State: y = [x (N), x' (N), slow-controller state, W_in], where W_in = int tau . q' dt is the
+work done by the actuators, integrated alongside so that the energy balance
+E(t) - E(0) = W_in(t) checks the solution (the plant has no damping by default).
+Gain scheduling of the fast controller (reschedule_interval > 0) integrates in segments, the
+gain being recomputed between segments (a piecewise-constant gain, as a sampled scheduler).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from controllers.dead_zone import DeadZoneParameters, actuator_output
+from controllers.dsc import SlowController, SlowControllerParameters
+from controllers.lqr import FastController, FastControllerParameters
+from controllers.reference import Reference, ReferenceParameters
+from plant import table1
+from plant.model import SpaceRobotModel
+from plant.parameters import PlantParameters
+
+
+@dataclass
+class MonolithicConfig:
+    plant: PlantParameters = field(default_factory=PlantParameters)
+    slow: SlowControllerParameters = field(default_factory=SlowControllerParameters)
+    fast: Optional[FastControllerParameters] = field(default_factory=FastControllerParameters)
+    dead_zone: Optional[DeadZoneParameters] = field(default_factory=DeadZoneParameters)
+    reference: ReferenceParameters = field(default_factory=ReferenceParameters)
+    q0: tuple = table1.Q_INITIAL
+    chi0: float = table1.CHI_INITIAL
+    t_end: float = table1.STOP_TIME
+    method: str = "LSODA"
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    max_step: float = 0.05
+    output_interval: float = 0.01
+
+
+@dataclass
+class MonolithicResult:
+    t: np.ndarray
+    x: np.ndarray          # (len(t), N)
+    v: np.ndarray          # (len(t), N)
+    slow_state: np.ndarray
+    work: np.ndarray       # int tau . q' dt
+    qd: np.ndarray
+    tau_c: np.ndarray
+    tau_f: np.ndarray
+    tau: np.ndarray
+    energy: np.ndarray
+    wall_time: float
+    nfev: int
+    success: bool
+    message: str
+    n_q: int
+
+    @property
+    def q(self):
+        return self.x[:, : self.n_q]
+
+    @property
+    def error(self):
+        """e = q - q_d (Eq. 42)."""
+        return self.q - self.qd
+
+    @property
+    def delta(self):
+        return self.x[:, self.n_q:]
+
+    def max_abs_error(self, t0: float, t1: float | None = None) -> np.ndarray:
+        """max |e| per coordinate over t in [t0, t1] (the paper's bounds are over [18, 20] s)."""
+        t1 = self.t[-1] if t1 is None else t1
+        sel = (self.t >= t0 - 1e-12) & (self.t <= t1 + 1e-12)
+        return np.max(np.abs(self.error[sel]), axis=0)
+
+    def max_abs_delta(self, t0: float, t1: float | None = None) -> np.ndarray:
+        t1 = self.t[-1] if t1 is None else t1
+        sel = (self.t >= t0 - 1e-12) & (self.t <= t1 + 1e-12)
+        return np.max(np.abs(self.delta[sel]), axis=0)
+
+
+class ClosedLoop:
+    """The closed-loop right-hand side; `torques` gives (tau_c, tau_f, tau) at a state."""
+
+    def __init__(self, cfg: MonolithicConfig):
+        self.cfg = cfg
+        self.model = SpaceRobotModel(cfg.plant)
+        self.N = self.model.layout.n
+        self.n_q = self.model.layout.n_q
+        self.slow = SlowController(cfg.slow)
+        self.ref = Reference(cfg.reference)
+        qd_final = np.array(cfg.reference.q_desired)
+        self.fast = FastController(cfg.fast, q_design=qd_final) if cfg.fast is not None else None
+        self.n_slow = self.slow.n_state
+        self.n_y = 2 * self.N + self.n_slow + 1
+
+    def initial_state(self) -> np.ndarray:
+        cfg, N, n1 = self.cfg, self.N, self.n_q
+        y = np.zeros(self.n_y)
+        y[:n1] = cfg.q0
+        y[N - 1] = cfg.chi0
+        qd, dqd, _ = self.ref.at(0.0)
+        y[2 * N:2 * N + self.n_slow] = self.slow.initial_state(y[:n1], y[N:N + n1], qd, dqd)
+        return y
+
+    def torques(self, t, y):
+        N, n1 = self.N, self.n_q
+        x, v = y[:N], y[N:2 * N]
+        s = y[2 * N:2 * N + self.n_slow]
+        q, dq = x[:n1], v[:n1]
+        qd, dqd, _ = self.ref.at(t)
+        tau_c = self.slow.output(s, q, dq, qd, dqd)
+        if self.fast is not None:
+            tau_f = self.fast.output(q, dq, x[n1:], v[n1:], tau_c)
+        else:
+            tau_f = np.zeros(n1)
+        if self.cfg.dead_zone is not None:
+            tau = actuator_output(tau_c, tau_f, self.cfg.dead_zone)
+        else:
+            tau = tau_c + tau_f
+        return qd, dqd, tau_c, tau_f, tau
+
+    def rhs(self, t, y):
+        N, n1 = self.N, self.n_q
+        x, v = y[:N], y[N:2 * N]
+        s = y[2 * N:2 * N + self.n_slow]
+        qd, dqd, tau_c, tau_f, tau = self.torques(t, y)
+        dy = np.empty_like(y)
+        dy[:N] = v
+        dy[N:2 * N] = self.model.accelerations(x, v, tau)
+        dy[2 * N:2 * N + self.n_slow] = self.slow.derivatives(s, x[:n1], v[:n1], qd, dqd)
+        dy[-1] = tau @ v[:n1]
+        return dy
+
+
+def simulate(cfg: MonolithicConfig | None = None) -> MonolithicResult:
+    """Integrate the closed loop over [0, cfg.t_end]; outputs every cfg.output_interval."""
+    cfg = MonolithicConfig() if cfg is None else cfg
+    loop = ClosedLoop(cfg)
+    y0 = loop.initial_state()
+    n_out = int(round(cfg.t_end / cfg.output_interval))
+    t_eval = np.linspace(0.0, cfg.t_end, n_out + 1)
+    T = cfg.fast.reschedule_interval if (cfg.fast is not None and cfg.fast.reschedule_interval > 0) else cfg.t_end
+    n_seg = max(1, int(np.ceil(cfg.t_end / T - 1e-9)))
+    ts, ys = [], []
+    nfev, ok, msg = 0, True, ""
+    t0w = time.perf_counter()
+    t_start = 0.0
+    for k in range(n_seg):
+        t_stop = min(cfg.t_end, (k + 1) * T)
+        if k > 0 and loop.fast is not None:
+            loop.fast.design_at(y0[:loop.n_q])
+        sel = (t_eval > t_start + 1e-12) & (t_eval <= t_stop + 1e-12) if k else (t_eval <= t_stop + 1e-12)
+        te = t_eval[sel]
+        sol = solve_ivp(loop.rhs, (t_start, t_stop), y0, method=cfg.method, t_eval=te,
+                        rtol=cfg.rtol, atol=cfg.atol, max_step=cfg.max_step)
+        nfev += sol.nfev
+        if not sol.success:
+            ok, msg = False, sol.message
+            if sol.t.size:
+                ts.append(sol.t); ys.append(sol.y.T)
+            break
+        ts.append(sol.t); ys.append(sol.y.T)
+        y0 = sol.y[:, -1] if te.size and abs(te[-1] - t_stop) < 1e-12 else _final(sol, loop, t_start, t_stop, y0, cfg)
+        t_start = t_stop
+    wall = time.perf_counter() - t0w
+    t = np.concatenate(ts) if ts else np.zeros(0)
+    Y = np.vstack(ys) if ys else np.zeros((0, loop.n_y))
+    N, n1 = loop.N, loop.n_q
+    qd = np.empty((t.size, n1)); tc = np.empty((t.size, n1)); tf = np.empty((t.size, n1)); tau = np.empty((t.size, n1))
+    E = np.empty(t.size)
+    # Post-processing with the gain that was active: rebuild scheduling in order.
+    if loop.fast is not None and cfg.fast.reschedule_interval > 0:
+        loop.fast.design_at(loop.fast.q_design)
+    seg = 0
+    for i, (ti, yi) in enumerate(zip(t, Y)):
+        if loop.fast is not None and cfg.fast.reschedule_interval > 0:
+            while ti > (seg + 1) * T + 1e-12:
+                seg += 1
+                loop.fast.design_at(_state_at(t, Y, seg * T)[:n1])
+        qd[i], _, tc[i], tf[i], tau[i] = loop.torques(ti, yi)
+        E[i] = loop.model.energy(yi[:N], yi[N:2 * N])
+    return MonolithicResult(t=t, x=Y[:, :N], v=Y[:, N:2 * N], slow_state=Y[:, 2 * N:2 * N + loop.n_slow],
+                            work=Y[:, -1], qd=qd, tau_c=tc, tau_f=tf, tau=tau, energy=E, wall_time=wall,
+                            nfev=nfev, success=ok, message=msg, n_q=n1)
+
+
+def _state_at(t, Y, ts):
+    i = int(np.argmin(np.abs(t - ts)))
+    return Y[i]
+
+
+def _final(sol, loop, t_start, t_stop, y0, cfg):
+    """State at the segment end when t_eval did not include it (integrate once more densely)."""
+    s = solve_ivp(loop.rhs, (t_start, t_stop), y0, method=cfg.method, rtol=cfg.rtol, atol=cfg.atol,
+                  max_step=cfg.max_step)
+    return s.y[:, -1]
