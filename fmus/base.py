@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 import math
 import pickle
+import sys
 import traceback
 from typing import Callable, Dict, Iterable, List, Optional, Sequence
 from xml.etree.ElementTree import Element, SubElement
@@ -160,6 +161,9 @@ class SpaceRobotSlave(Fmi2Slave):
         return root
 
     # ------------------------------------------------------------------ lifecycle
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.time = float(start_time)
+
     def exit_initialization_mode(self):
         try:
             self._build()

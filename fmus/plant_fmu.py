@@ -107,7 +107,8 @@ class SpaceRobotPlant(SpaceRobotSlave):
         self.y = np.array([getattr(self, n) for n in self._init_names], dtype=float)
 
     def _step(self, t, h):
-        y = self.integrator.step(self.y, self.u, h)
+        with np.errstate(all="ignore"):     # a diverging step is reported below, not warned about
+            y = self.integrator.step(self.y, self.u, h)
         if not np.all(np.abs(y) < DIVERGENCE_LIMIT):
             bad = int(np.argmax(~(np.abs(y) < DIVERGENCE_LIMIT)))
             names = self.layout.names()
