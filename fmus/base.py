@@ -26,7 +26,7 @@ import numpy as np
 
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.fmi2slave import Fmi2Slave
-from pythonfmu.variables import Real
+from pythonfmu.variables import Boolean, Integer, Real
 from pythonfmu.default_experiment import DefaultExperiment
 
 # name -> exponents of SI base units (FMI 2.0 BaseUnit attributes)
@@ -43,6 +43,7 @@ UNIT_DEFINITIONS: Dict[str, Dict[str, int]] = {
     "kg.m2": {"kg": 1, "m": 2},
     "kg/m": {"kg": 1, "m": -1},
     "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m.s": {"kg": 1, "m": 2, "s": -1},
     "N.m2": {"kg": 1, "m": 3, "s": -2},
     "N/m": {"kg": 1, "s": -2},
     "J": {"kg": 1, "m": 2, "s": -2},
@@ -73,6 +74,7 @@ class SpaceRobotSlave(Fmi2Slave):
         self._parameters: List[str] = []
         self._inputs: List[str] = []
         self._outputs_dirty = True
+        self._preview_valid = False
         self._initialized = False
         self._failed = None
         self.time = 0.0
@@ -97,7 +99,23 @@ class SpaceRobotSlave(Fmi2Slave):
         return self._register(name, Fmi2Causality.parameter, unit, description,
                               variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
                               getter=lambda n=name: getattr(self, n),
-                              setter=lambda v, n=name: setattr(self, n, float(v)))
+                              setter=lambda v, n=name: self._set_parameter(n, float(v)))
+
+    def _set_parameter(self, name, value):
+        setattr(self, name, value)
+        self._preview_valid = False     # initial unknowns follow the parameters
+
+    def add_switch(self, name: str, start, description: str, kind: str = "integer"):
+        """A fixed Integer (kind "integer") or Boolean (kind "boolean") parameter."""
+        cls, cast = (Integer, int) if kind == "integer" else (Boolean, bool)
+        setattr(self, name, cast(start))
+        self._parameters.append(name)
+        var = cls(name, causality=Fmi2Causality.parameter, description=description,
+                  variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
+                  getter=lambda n=name: getattr(self, n),
+                  setter=lambda v, n=name, c=cast: self._set_parameter(n, c(v)), start=cast(start))
+        self.register_variable(var, nested=False)
+        return var
 
     def add_input(self, name: str, unit: str, description: str, index: int, start: float = 0.0):
         """A continuous input stored in `self.u[index]` (a numpy array the subclass creates);
@@ -120,10 +138,7 @@ class SpaceRobotSlave(Fmi2Slave):
         parameters) it depends on at initialization; None means all parameters and its inputs."""
         self._output_deps[name] = list(depends_on)
         self._initial_deps[name] = None if initial_depends_on is None else list(initial_depends_on)
-        if self._output_deps[name]:
-            read = lambda g=getter: (self._refresh_outputs(), g())[1]
-        else:
-            read = getter
+        read = lambda g=getter: (self._refresh_outputs(), g())[1]
         return self._register(name, Fmi2Causality.output, unit, description,
                               variability=Fmi2Variability.continuous, initial=Fmi2Initial.calculated,
                               getter=read)
@@ -205,7 +220,22 @@ class SpaceRobotSlave(Fmi2Slave):
         return self._vr_cache[name]
 
     def _refresh_outputs(self):
-        if self._outputs_dirty and self._initialized:
+        """Direct feedthrough, computed on read: after inputs are set, the outputs are those of
+        these inputs. Before initialization ends (initial unknowns), from the current parameters."""
+        if not self._initialized:
+            if not self._preview_valid:
+                try:
+                    self._build()
+                    self._reset_state()
+                except Exception as exc:    # reported again, as an error, when initialization ends
+                    self.log(f"{self.instance_name}: outputs not computable yet: {exc}", Fmi2Status.warning)
+                    return
+                self._preview_valid = True
+                self._outputs_dirty = True
+            if self._outputs_dirty:
+                self._compute_outputs()
+                self._outputs_dirty = False
+        elif self._outputs_dirty:
             self._compute_outputs()
             self._outputs_dirty = False
 

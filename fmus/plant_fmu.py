@@ -73,11 +73,11 @@ class SpaceRobotPlant(SpaceRobotSlave):
         for k, name in enumerate(names):
             unit = "rad" if k < lay.n_q else "m"
             self.add_output(name, unit, f"Generalized coordinate {name}",
-                            getter=lambda k=k: self._state_value(k), initial_depends_on=[self._init_names[k]])
+                            getter=lambda k=k: self.y[k], initial_depends_on=[self._init_names[k]])
         for k, name in enumerate(names):
             unit = "rad/s" if k < lay.n_q else "m/s"
             self.add_output(f"d{name}", unit, f"Time derivative of {name}",
-                            getter=lambda k=k: self._state_value(N + k), initial_depends_on=[self._init_names[N + k]])
+                            getter=lambda k=k: self.y[N + k], initial_depends_on=[self._init_names[N + k]])
         self.add_output("energy", "J", "Total energy T + U (Eqs. 6-7)", getter=self._energy)
         self.add_output("angular_momentum", "kg.m2/s", "Angular momentum about the system centre of mass",
                         getter=self._momentum)
@@ -117,21 +117,10 @@ class SpaceRobotPlant(SpaceRobotSlave):
                               f"(communication step {h} too large for the closed loop?)")
         self.y = y
 
-    def _state_value(self, k):
-        # Before initialization ends, the outputs are the initial-state parameters.
-        return self.y[k] if self._initialized else getattr(self, self._init_names[k])
-
-    def _ensure_model(self):
-        if not self._initialized:
-            self._build()
-            self._reset_state()
-
     def _energy(self):
-        self._ensure_model()
         N = self.layout.n
         return self.model.energy(self.y[:N], self.y[N:])
 
     def _momentum(self):
-        self._ensure_model()
         N = self.layout.n
         return self.model.angular_momentum(self.y[:N], self.y[N:])

@@ -1,0 +1,96 @@
+"""FMU `SlowController`: anti-dead-zone adaptive fuzzy dynamic surface control (Eqs. 24-36,
+controllers/dsc.py).
+
+Inputs q, dq (plant) and qd, dqd (reference); outputs tau_c (Eq. 34, the command before the dead
+zone), direct feedthrough. Internal state v2d, W_hat, mu_hat, integrated over each step with the
+inputs held by the exact solution of Eqs. 26, 35, 36 (valid for any step size). The state is
+initialized (v2d(0) = v2~(0), Eq. 26) from the inputs at the first communication point.
+`use_approximator` false gives the paper's DSC-woAFA baseline.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from controllers import chosen_values as cv
+from controllers.dsc import SlowController as SlowControllerModel, SlowControllerParameters, nominal_plant_parameters
+from fmus.base import SpaceRobotSlave
+from plant import table1
+from plant.parameters import PlantParameters
+
+
+class SlowController(SpaceRobotSlave):
+    description = "Dynamic surface control with adaptive fuzzy approximator (Eqs. 24-36)"
+    N_Q = len(table1.Q_DESIRED)
+    state_attributes = ("x", "_started")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        n1 = self.N_Q
+        d = SlowControllerParameters()
+        self.u = np.zeros(4 * n1)
+        self.out = np.zeros(n1)
+        self.x = None
+        self._started = False
+        P = self.add_parameter
+        P("c1", d.c1, "1/s", "First surface gain c1 (Eq. 25, Table 1)")
+        P("c2", d.c2, "N.m.s", "Second surface gain c2 (Eq. 34, Table 1; N m per rad/s)")
+        P("eta2", d.eta2, "s", "Filter time constant eta2 (Eq. 26)")
+        P("beta1", d.beta1, "1", "Adaptation gain beta1 = diag(beta1) (Eq. 35, Table 1)")
+        P("beta2", d.beta2[0], "1", "Adaptation gain beta2 = diag(beta2) (Eq. 36, Table 1)")
+        P("lambda1", d.lambda1, "1/s", "Leakage of W_hat (Eq. 35, Table 1)")
+        P("lambda2", d.lambda2, "1/s", "Leakage of mu_hat (Eq. 36, Table 1)")
+        self.add_switch("n_rules", d.n_rules, "Number of fuzzy rules gamma (Table 1)")
+        self.add_switch("use_approximator", True, "Adaptive fuzzy approximator on (DSC-wAFA) or off (DSC-woAFA)",
+                        kind="boolean")
+        P("fuzzy_centre_min", cv.FUZZY_CENTRE_RANGE[0], "1", "Centre of the first fuzzy rule (rules evenly spaced)")
+        P("fuzzy_centre_max", cv.FUZZY_CENTRE_RANGE[1], "1", "Centre of the last fuzzy rule")
+        P("fuzzy_width", cv.FUZZY_WIDTH, "1", "Width b of every Gaussian membership (Eq. 31)")
+        P("nominal_mass_factor", cv.NOMINAL_MASS_FACTOR, "1", "Nominal/true ratio of m0 and rho in M_ss_hat")
+        P("nominal_inertia_factor", cv.NOMINAL_INERTIA_FACTOR, "1", "Nominal/true ratio of J0 in M_ss_hat")
+        names = [(f"q{i}", "rad", f"Measured q{i}") for i in range(n1)]
+        names += [(f"dq{i}", "rad/s", f"Measured dq{i}/dt") for i in range(n1)]
+        names += [(f"qd{i}", "rad", f"Desired q{i}") for i in range(n1)]
+        names += [(f"dqd{i}", "rad/s", f"Desired dq{i}/dt") for i in range(n1)]
+        for k, (name, unit, desc) in enumerate(names):
+            self.add_input(name, unit, desc, index=k)
+        deps = [n for n, _, _ in names]
+        for i in range(n1):
+            self.add_output(f"tau_c{i}", "N.m", f"Slow command for q{i} before the dead zone (Eq. 34)",
+                            getter=lambda i=i: self.out[i], depends_on=deps)
+
+    def _build(self):
+        n1 = self.N_Q
+        true = PlantParameters.for_structure(table1.MODES if n1 == len(table1.Q_DESIRED) else (2,) * (n1 - 1))
+        from dataclasses import replace
+        nominal = replace(true, m0=true.m0 * self.nominal_mass_factor,
+                          rho=tuple(r * self.nominal_mass_factor for r in true.rho),
+                          J0=true.J0 * self.nominal_inertia_factor)
+        centres = np.linspace(self.fuzzy_centre_min, self.fuzzy_centre_max, self.n_rules) if self.n_rules > 1 \
+            else np.array([0.5 * (self.fuzzy_centre_min + self.fuzzy_centre_max)])
+        self.params = SlowControllerParameters(
+            c1=self.c1, c2=self.c2, eta2=self.eta2, beta1=self.beta1, beta2=self.beta2, lambda1=self.lambda1,
+            lambda2=self.lambda2, n_rules=self.n_rules, fuzzy_centres=tuple(centres), fuzzy_widths=self.fuzzy_width,
+            use_approximator=self.use_approximator, nominal_plant=nominal)
+        self.controller = SlowControllerModel(self.params)
+
+    def _reset_state(self):
+        self.x = None
+        self._started = False
+
+    def _inputs(self):
+        n1 = self.N_Q
+        u = self.u
+        return u[:n1], u[n1:2 * n1], u[2 * n1:3 * n1], u[3 * n1:]
+
+    def _start(self):
+        if not self._started:
+            self.x = self.controller.initial_state(*self._inputs())
+            self._started = True
+
+    def _compute_outputs(self):
+        self._start()
+        self.out[:] = self.controller.output(self.x, *self._inputs())
+
+    def _step(self, t, h):
+        self._start()
+        self.x = self.controller.update(self.x, *self._inputs(), h)
