@@ -157,10 +157,10 @@ class SlowController:
         return x
 
     def fuzzy_input(self, q, dq, qd, dqd) -> np.ndarray:
-        """A = [v1; v2; q_d; q_d'] (Eq. 29)."""
+        """A = [v1; v2; q_d; q_d'] (Eq. 29), in a buffer reused by the next call."""
         n1, A = self.n_q, self._A
         A[:n1], A[n1:2 * n1], A[2 * n1:3 * n1], A[3 * n1:] = q, dq, qd, dqd
-        return A.copy()
+        return A
 
     def _surfaces(self, state, q, dq, qd, dqd):
         p = self.params

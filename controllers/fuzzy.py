@@ -44,7 +44,12 @@ class FuzzyBasis:
         self.widths = w
         self.gamma, self.dim = gamma, d
         self._inv2w2 = 0.5 / w**2
-        self._out = np.empty(gamma)
+        # -(A - c)^2 / (2 w^2) summed over j = -(iw @ A^2) + 2 (c iw) @ A - sum(c^2 iw): two
+        # small products instead of a (gamma, dim) temporary; the constant is subtracted before
+        # the exponential together with the maximum, so the expansion costs no accuracy that
+        # matters (rounding relative to |A|^2 / w^2).
+        self._ciw2 = 2.0 * c * self._inv2w2
+        self._const = np.sum(c * c * self._inv2w2, axis=1)
 
     def log_weights(self, A) -> np.ndarray:
         """log prod_j mu_jk(A_j) for each rule k (Eq. 31 in the log domain)."""
@@ -53,7 +58,11 @@ class FuzzyBasis:
 
     def __call__(self, A) -> np.ndarray:
         """O(A), shape (gamma,): positive, sums to one (Eq. 30)."""
-        g = self.log_weights(A)
+        A = np.asarray(A, dtype=float)
+        if np.abs(A).max() < 1e4:        # log-weight rounding <= ~1e-8
+            g = self._ciw2 @ A - self._inv2w2 @ (A * A) - self._const
+        else:                      # far away: the direct form avoids cancellation
+            g = self.log_weights(A)
         g -= g.max()
         e = np.exp(g)
         return e / e.sum()

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from scipy.linalg import expm, solve_continuous_are, solve_discrete_are
+from scipy.linalg import expm, lapack, solve_continuous_are, solve_discrete_are
 
 from plant import table1
 from plant.model import SpaceRobotModel
@@ -30,6 +30,7 @@ from plant.parameters import ParameterError, PlantParameters
 from plant.singular_perturbation import RigidModel
 
 from . import chosen_values as cv
+from .rigid import SlowManifoldModel
 
 DESIGNS = ("continuous", "discrete")
 
@@ -175,8 +176,7 @@ class FastController:
         if not np.allclose(Kt, np.diag(np.diag(Kt))):
             raise ValueError("K_tilde is expected diagonal (modal stiffness)")
         self._inv_Ktilde = 1.0 / np.diag(Kt)
-        self._x = np.zeros(lay.n)
-        self._v = np.zeros(lay.n)
+        self.manifold = SlowManifoldModel(self.model)
         q_design = np.asarray(table1.Q_DESIRED if q_design is None else q_design, float)
         self.q_design = q_design
         self._next_reschedule = p.reschedule_interval if p.reschedule_interval > 0 else math.inf
@@ -210,14 +210,15 @@ class FastController:
     def z_bar(self, q, dq, tau_c) -> np.ndarray:
         """Eq. 14 in the equivalent Schur form z_bar = K~^-1 [M_fs M_ss^-1 (c_s - tau) - c_f]
         (since N_ff^-1 N_fs = -M_fs M_ss^-1 and N_ff^-1 (N c)_f = c_f - M_fs M_ss^-1 c_s), with
-        M and c at (q, q', delta = 0, delta' = 0)."""
+        M and c at (q, q', delta = 0, delta' = 0), from the exact trigonometric form of
+        SlowManifoldModel (tested against plant.singular_perturbation.RigidModel.z_bar)."""
         n1 = self.n_q
-        x, v = self._x, self._v
-        x[:n1] = q
-        v[:n1] = dq
-        M, c = self.model.mass_and_velocity_terms(x, v)
-        y = np.linalg.solve(M[:n1, :n1], c[:n1] - tau_c)
-        return (M[n1:, :n1] @ y - c[n1:]) * self._inv_Ktilde
+        Ms, c = self.manifold.evaluate(np.asarray(q, float), np.asarray(dq, float))
+        # M_ss is SPD: Cholesky solve through LAPACK (numpy's solve costs ~5 us more)
+        _, y, info = lapack.dposv(Ms[:n1], c[:n1] - tau_c)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"M_ss not positive definite at q={q!r}")
+        return (Ms[n1:] @ y - c[n1:]) * self._inv_Ktilde
 
     def fast_state(self, q, dq, delta, ddelta, tau_c) -> np.ndarray:
         """P = [delta/eps^2 - z_bar; delta'/eps] (Eq. 16)."""

@@ -83,3 +83,75 @@ class FastRigidModel:
         t2 = (w @ G).reshape(n1, n1) @ dq
         t3 = (G3 @ w) @ dq
         return M, 0.5 * (t1 + t2 - t3)
+
+
+class SlowManifoldModel:
+    """The quantities of Eq. 14 at delta = 0, delta' = 0, cheap to evaluate.
+
+    At delta = 0 the mass matrix blocks M_ss(q), M_fs(q) and the velocity-product coefficients
+    C(q) of c(q, q', 0, 0) = [q'^T C_i(q) q']_i (all N rows: slow and fast) depend on q only
+    through cos/sin of the absolute-angle differences (the same basis as FastRigidModel: the
+    terms linear in delta that d/d delta brings in also carry such factors). They are identified
+    once from the plant model (c is quadratic in q', so unit vectors and their pairwise sums
+    give C exactly); the fit residual is checked.
+    """
+
+    def __init__(self, model: SpaceRobotModel, seed: int = 54321):
+        lay = model.layout
+        n1, N = lay.n_q, lay.n
+        self.n_q, self.N = n1, N
+        pairs = [(a, b) for a in range(n1) for b in range(a + 1, n1)]
+        S = np.zeros((len(pairs), n1))
+        for p, (a, b) in enumerate(pairs):
+            S[p, a + 1:b + 1] = 1.0
+        self._S = S
+        P = len(pairs)
+        rng = np.random.default_rng(seed)
+        n_samples = 4 * (2 * P + 1) + 4
+        Qs = rng.uniform(-np.pi, np.pi, size=(n_samples, n1))
+        phi = Qs @ S.T
+        X = np.hstack([np.ones((n_samples, 1)), np.cos(phi), np.sin(phi)])
+        eye = np.eye(n1)
+        rows = []
+        for q in Qs:
+            x = np.zeros(N); x[:n1] = q
+            M = model.mass_matrix(x)
+            cq = np.zeros((N, n1, n1))
+            single = []
+            for j in range(n1):
+                v = np.zeros(N); v[:n1] = eye[j]
+                single.append(model.velocity_terms(x, v))
+                cq[:, j, j] = single[j]
+            for j in range(n1):
+                for k in range(j + 1, n1):
+                    v = np.zeros(N); v[:n1] = eye[j] + eye[k]
+                    cjk = 0.5 * (model.velocity_terms(x, v) - single[j] - single[k])
+                    cq[:, j, k] = cq[:, k, j] = cjk
+            rows.append(np.concatenate([M[:, :n1].ravel(), cq.ravel()]))
+        Y = np.array(rows)
+        coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
+        resid = np.max(np.abs(X @ coef - Y), axis=0)
+        scale_M = np.max(np.abs(Y[:, :N * n1]))
+        scale_c = max(np.max(np.abs(Y[:, N * n1:])), 1e-300)
+        r = max(resid[:N * n1].max() / scale_M, resid[N * n1:].max() / scale_c)
+        if r > 1e-9:
+            raise RuntimeError(f"slow-manifold fit residual {r:.2e}: the trigonometric basis does not fit")
+        self.fit_residual = r
+        self._coef = np.ascontiguousarray(coef)
+        self._nM = N * n1
+        self._basis = np.empty(1 + 2 * P)
+        self._basis[0] = 1.0
+        self._P = P
+
+    def evaluate(self, q, dq):
+        """M[:, :n+1] (N x (n+1): rows [M_ss; M_fs]) and c(q, q', 0, 0) (N,)."""
+        phi = self._S @ q
+        b = self._basis
+        P = self._P
+        b[1:1 + P] = np.cos(phi)
+        b[1 + P:] = np.sin(phi)
+        y = b @ self._coef
+        n1, N = self.n_q, self.N
+        Ms = y[:self._nM].reshape(N, n1)
+        c = (y[self._nM:].reshape(N * n1, n1) @ dq).reshape(N, n1) @ dq
+        return Ms, c

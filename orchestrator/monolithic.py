@@ -37,7 +37,7 @@ class MonolithicConfig:
     q0: tuple = table1.Q_INITIAL
     chi0: float = table1.CHI_INITIAL
     t_end: float = table1.STOP_TIME
-    method: str = "LSODA"
+    method: str = "BDF"          # fastest of Radau, LSODA, BDF here (2 s start: 9 s vs 17-19 s wall)
     rtol: float = 1e-6
     atol: float = 1e-8
     max_step: float = 0.05
@@ -203,3 +203,48 @@ def _final(sol, loop, t_start, t_stop, y0, cfg):
     s = solve_ivp(loop.rhs, (t_start, t_stop), y0, method=cfg.method, rtol=cfg.rtol, atol=cfg.atol,
                   max_step=cfg.max_step)
     return s.y[:, -1]
+
+
+# ---------------------------------------------------------------------------------------------
+# The study of the values the paper leaves out (docs/chosen_values.md): one 20 s run per case.
+def study_case(name: str, arrangement: str | None = "joint_command", b=(5.0, 5.0), approximator=True,
+               t_end: float = 20.0, **slow_kw) -> dict:
+    """One monolithic run; returns the paper's metric max |e| over [18, 20] s and more."""
+    from dataclasses import replace as _replace
+    dz = None if arrangement is None else DeadZoneParameters(
+        b_l=tuple(-x for x in b), b_r=tuple(b), m_l=(1.0,) * len(b), m_r=(1.0,) * len(b), arrangement=arrangement)
+    cfg = MonolithicConfig(slow=SlowControllerParameters(use_approximator=approximator, **slow_kw),
+                           dead_zone=dz, t_end=t_end)
+    r = simulate(cfg)
+    late = r.t >= 15.0
+    return dict(name=name, success=r.success, wall=r.wall_time, e18=r.max_abs_error(18.0, 20.0),
+                rms15=np.sqrt(np.mean(r.error[late] ** 2, axis=0)), delta18=r.max_abs_delta(18.0, 20.0).max(),
+                result=r)
+
+
+STUDY_CASES = {
+    "no dead zone, wAFA": dict(arrangement=None),
+    "no dead zone, woAFA": dict(arrangement=None, approximator=False),
+    "slow_command +-5, wAFA": dict(arrangement="slow_command"),
+    "slow_command +-5, woAFA": dict(arrangement="slow_command", approximator=False),
+    "joint_command +-5, wAFA": dict(),
+    "joint_command +-5, woAFA": dict(approximator=False),
+}
+
+
+def main(argv=None):
+    import argparse
+    ap = argparse.ArgumentParser(description="monolithic closed-loop runs of the study (20 s each)")
+    ap.add_argument("--cases", nargs="*", default=list(STUDY_CASES), help="names from STUDY_CASES")
+    args = ap.parse_args(argv)
+    np.set_printoptions(precision=2, floatmode="fixed")
+    print(f"{'case':28s} {'wall s':>7s}  max|e| over [18, 20] s (base, joint 1, joint 2) rad")
+    for name in args.cases:
+        c = study_case(name, **STUDY_CASES[name])
+        e = "  ".join(f"{v:.2e}" for v in c["e18"])
+        print(f"{name:28s} {c['wall']:7.1f}  {e}   rms[15,20] {'  '.join(f'{v:.1e}' for v in c['rms15'])}"
+              f"   max|delta| {c['delta18']:.1e}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
