@@ -207,6 +207,18 @@ class FastController:
         self._next_reschedule = (math.floor(t / T + 1e-9) + 1) * T
         return True
 
+    def gain_state(self):
+        """The scheduling state (K, next reschedule time, count), for FMU get/set state."""
+        return (self.K.copy(), self._next_reschedule, self.n_reschedules)
+
+    def restore_gain_state(self, state) -> None:
+        """Restore what `gain_state` returned (the gain active then and the schedule)."""
+        K, nxt, count = state
+        self.K = np.array(K, dtype=float)
+        self._K = np.ascontiguousarray(self.K)
+        self._next_reschedule = float(nxt)
+        self.n_reschedules = int(count)
+
     def z_bar(self, q, dq, tau_c) -> np.ndarray:
         """Eq. 14 in the equivalent Schur form z_bar = K~^-1 [M_fs M_ss^-1 (c_s - tau) - c_f]
         (since N_ff^-1 N_fs = -M_fs M_ss^-1 and N_ff^-1 (N c)_f = c_f - M_fs M_ss^-1 c_s), with

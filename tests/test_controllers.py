@@ -261,6 +261,11 @@ def test_fast_controller_reschedules_at_interval():
     assert not fc.maybe_reschedule(0.9, Q0)
     assert fc.maybe_reschedule(1.0, Q0) and fc.n_reschedules == 2
     assert not FastController().maybe_reschedule(100.0, Q0)      # interval 0: fixed gain
+    saved = fc.gain_state()
+    fc.maybe_reschedule(1.5, QD)
+    fc.restore_gain_state(saved)
+    np.testing.assert_array_equal(fc.K, saved[0])
+    assert fc.n_reschedules == 2 and not fc.maybe_reschedule(1.2, QD) and fc.maybe_reschedule(1.5, QD)
 
 
 # ============================================================== rigid model used by the DSC
