@@ -235,8 +235,12 @@ class SpaceRobotSlave(Fmi2Slave):
             if self._outputs_dirty:
                 self._compute_outputs()
                 self._outputs_dirty = False
-        elif self._outputs_dirty:
-            self._compute_outputs()
+        elif self._outputs_dirty and self._failed is None:
+            try:
+                self._compute_outputs()
+            except Exception as exc:   # keep the host alive: logged, and the next doStep fails
+                self._failed = f"computing outputs at t={self.time}: {type(exc).__name__}: {exc}"
+                self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
             self._outputs_dirty = False
 
     # hooks

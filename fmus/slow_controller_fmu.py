@@ -77,20 +77,20 @@ class SlowController(SpaceRobotSlave):
         self.x = None
         self._started = False
 
-    def _inputs(self):
+    def _signals(self):
         n1 = self.N_Q
         u = self.u
         return u[:n1], u[n1:2 * n1], u[2 * n1:3 * n1], u[3 * n1:]
 
     def _start(self):
         if not self._started:
-            self.x = self.controller.initial_state(*self._inputs())
+            self.x = self.controller.initial_state(*self._signals())
             self._started = True
 
     def _compute_outputs(self):
         self._start()
-        self.out[:] = self.controller.output(self.x, *self._inputs())
+        self.out[:] = self.controller.output(self.x, *self._signals())
 
     def _step(self, t, h):
         self._start()
-        self.x = self.controller.update(self.x, *self._inputs(), h)
+        self.x = self.controller.update(self.x, *self._signals(), h)

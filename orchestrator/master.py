@@ -1,0 +1,338 @@
+"""A fixed-step co-simulation master on fmpy's FMU2Slave (FMPy itself runs one FMU at a time).
+
+The loop reads top to bottom, like FMPy's simulateCS:
+
+    instantiate every FMU, apply parameters, initialize
+    for k = 0 .. n-1:   t = start + k h  (time from an integer count, never accumulated)
+        Gauss-Seidel: in dependency order, set each FMU's inputs from the outputs already
+                      computed at t and read its outputs (direct feedthrough: tau(t_k) is
+                      made from y(t_k) with no extra delay);
+        Jacobi:       read every output (feedthrough outputs from the inputs of t_{k-1}),
+                      then set every input: each feedthrough link is delayed by one step;
+        record every `decimation`-th point; doStep every FMU over [t, t + h]
+    terminate and free every FMU (also on error)
+
+Values are resolved to value references once; each step does one batched fmi2SetReal and one
+fmi2GetReal per FMU into preallocated numpy buffers, through fmpy's raw ctypes functions (no
+per-step list building or lookups). An FMU failure stops the run with a message naming the
+instance, the FMI function, its status and the time; the results up to there are kept.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import shutil
+import sys
+import time as _time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
+    fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+from fmpy import calloc, free
+
+from .system import SystemSpec
+
+STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+ALGORITHMS = ("gauss-seidel", "jacobi")
+
+
+class CoSimulationError(RuntimeError):
+    """A run that could not go on; `results` holds what was computed up to there."""
+
+    def __init__(self, message: str, results: Optional["Results"] = None):
+        super().__init__(message)
+        self.results = results
+
+
+@dataclass
+class Results:
+    """Recorded trajectories: `time` (n,), `values` (n, m) for the `names` (instance.variable)."""
+
+    names: List[str]
+    time: np.ndarray
+    values: np.ndarray
+    metadata: dict = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.values[:, self.names.index(name)]
+
+    def to_csv(self, path):
+        header = "time," + ",".join(self.names)
+        np.savetxt(path, np.column_stack([self.time, self.values]), delimiter=",", header=header,
+                   comments="", fmt="%.17g")
+
+    @classmethod
+    def from_csv(cls, path) -> "Results":
+        with open(path) as f:
+            names = f.readline().strip().split(",")[1:]
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        return cls(names, data[:, 0], data[:, 1:])
+
+
+class _Logger:
+    """FMI logger callback: keeps the last messages of every instance, prints warnings and
+    errors to stderr (the FMU names the variable or parameter at fault)."""
+
+    def __init__(self, quiet: bool = False):
+        self.messages: Dict[str, deque] = {}
+        self.quiet = quiet
+        self.callback = fmi2CallbackLoggerTYPE(self._log)
+
+    def _log(self, env, instance, status, category, message):
+        name = instance.decode(errors="replace") if instance else "?"
+        text = message.decode(errors="replace") if message else ""
+        self.messages.setdefault(name, deque(maxlen=20)).append((status, text))
+        if status >= 1 and not self.quiet:
+            print(f"[{STATUS.get(status, status)}] {name}: {text}", file=sys.stderr)
+
+    def last_error(self, instance: str) -> str:
+        for status, text in reversed(self.messages.get(instance, ())):
+            if status >= 2:
+                return text.strip().splitlines()[-1] if text.strip() else text
+        return ""
+
+
+class _Instance:
+    """One FMU instance with its batched value references and buffers."""
+
+    def __init__(self, name: str, path: str, logger: _Logger):
+        self.name = name
+        self.path = path
+        self.md = read_model_description(path)
+        self.unzip = extract(path)
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = logger.callback
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._callbacks = callbacks
+        self.instantiated = False
+        self.fatal = False
+        self.feedthrough = any(u.dependencies for u in self.md.outputs)
+        self.outputs = [u.variable.name for u in self.md.outputs]
+
+    def instantiate(self):
+        self.slave.instantiate(callbacks=self._callbacks)
+        self.instantiated = True
+        f = self.slave._functions
+        self._set = f["fmi2SetReal"]
+        self._get = f["fmi2GetReal"]
+        self._step = f["fmi2DoStep"]
+        self._component = self.slave.component
+
+    def vr(self, name: str) -> int:
+        try:
+            return self.vars[name].valueReference
+        except KeyError:
+            raise KeyError(f"{self.name}: no variable {name!r} in {self.path}") from None
+
+    def prepare_io(self, inputs: Sequence[str], outputs: Sequence[str]):
+        self.in_names, self.out_names = list(inputs), list(outputs)
+        vr_type = ctypes.c_uint * max(1, len(inputs))
+        self.in_vr = vr_type(*[self.vr(n) for n in inputs])
+        self.in_buf = np.zeros(max(1, len(inputs)))
+        self.in_ptr = self.in_buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        self.n_in = len(inputs)
+        vr_type = ctypes.c_uint * max(1, len(outputs))
+        self.out_vr = vr_type(*[self.vr(n) for n in outputs])
+        self.out_buf = np.zeros(max(1, len(outputs)))
+        self.out_ptr = self.out_buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        self.n_out = len(outputs)
+
+    def free(self):
+        try:
+            if self.instantiated:
+                if not self.fatal:      # after fmi2Fatal only fmi2FreeInstance is allowed
+                    try:
+                        self.slave.terminate()
+                    except Exception:
+                        pass
+                self.slave.freeInstance()
+        finally:
+            self.instantiated = False
+            shutil.rmtree(self.unzip, ignore_errors=True)
+
+
+def _call(inst: _Instance, what: str, status: int, t: float, logger: _Logger, ok=(0, 1)):
+    if status not in ok:
+        if status == 4:
+            inst.fatal = True
+        detail = logger.last_error(inst.name)
+        raise CoSimulationError(f"{inst.name}: {what} returned {STATUS.get(status, status)} at t={t:.9g}"
+                                + (f": {detail}" if detail else ""))
+
+
+def execution_order(spec: SystemSpec, instances: Dict[str, _Instance]) -> List[str]:
+    """Order for Gauss-Seidel: FMUs without direct feedthrough first (their outputs at t are
+    known), then a topological order of the direct-feedthrough graph (src before dst when a
+    connection feeds an input on which an output of dst depends). A cycle is refused, naming it."""
+
+    def feeds_output(inst: _Instance, input_name: str) -> bool:
+        var = inst.vars[input_name]
+        return any(u.dependencies is None or var in u.dependencies for u in inst.md.outputs)
+
+    upstream: Dict[str, set] = {n: set() for n in spec.components}
+    for c in spec.connections:
+        if instances[c.dst].feedthrough and instances[c.src].feedthrough and feeds_output(instances[c.dst], c.dst_var):
+            upstream[c.dst].add(c.src)
+    order: List[str] = []
+    state: Dict[str, str] = {}
+
+    def visit(n: str, path: List[str]):
+        if state.get(n) == "done":
+            return
+        if state.get(n) == "active":
+            cycle = path[path.index(n):] + [n]
+            raise CoSimulationError("cycle of direct feedthrough between FMUs: " + " -> ".join(cycle))
+        state[n] = "active"
+        for m in sorted(upstream[n]):
+            visit(m, path + [n])
+        state[n] = "done"
+        order.append(n)
+
+    for n in spec.components:
+        if instances[n].feedthrough:
+            visit(n, [])
+    return [n for n in spec.components if not instances[n].feedthrough] + order
+
+
+class CoSimulation:
+    """Run `spec` with a fixed communication step. See the module docstring."""
+
+    def __init__(self, spec: SystemSpec, step: float, stop_time: float, start_time: float = 0.0,
+                 algorithm: str = "gauss-seidel", record: Optional[Sequence[str]] = None,
+                 decimation: int = 1, progress: bool = False, quiet: bool = False):
+        if algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm={algorithm!r}: must be one of {ALGORITHMS}")
+        if not (step > 0 and math.isfinite(step)):
+            raise ValueError(f"step={step!r}: must be > 0")
+        n = (stop_time - start_time) / step
+        self.n_steps = int(round(n))
+        if self.n_steps < 1 or abs(n - self.n_steps) > 1e-9 * max(1.0, n):
+            raise ValueError(f"step {step!r} does not divide the time span [{start_time}, {stop_time}] "
+                             f"({n:.6g} steps): choose a step that does")
+        if int(decimation) < 1:
+            raise ValueError(f"decimation={decimation!r}: must be >= 1")
+        self.spec, self.step, self.start_time, self.stop_time = spec, float(step), float(start_time), float(stop_time)
+        self.algorithm, self.record, self.decimation = algorithm, record, int(decimation)
+        self.progress, self.quiet = progress, quiet
+        self.timing: Dict[str, float] = {}
+
+    def run(self) -> Results:
+        spec = self.spec
+        logger = _Logger(quiet=self.quiet)
+        instances: Dict[str, _Instance] = {}
+        results = None
+        t = self.start_time
+        wall0 = _time.perf_counter()
+        try:
+            for name, path in spec.components.items():
+                instances[name] = _Instance(name, str(path), logger)
+            spec.check(instances)
+            order = execution_order(spec, instances)
+            self.order = order
+            # inputs of each FMU and where their values come from (index into the global buffer)
+            out_index: Dict[Tuple[str, str], int] = {}
+            for n in order:
+                for var in instances[n].outputs:
+                    out_index[(n, var)] = len(out_index)
+            values = np.zeros(len(out_index))
+            sources: Dict[str, List[int]] = {}
+            for n in order:
+                conns = [c for c in spec.connections if c.dst == n]
+                inst = instances[n]
+                inst.prepare_io([c.dst_var for c in conns], inst.outputs)
+                sources[n] = np.array([out_index[(c.src, c.src_var)] for c in conns], dtype=int)
+            record = list(out_index) if self.record is None else [tuple(r.split(".", 1)) for r in self.record]
+            for r in record:
+                if r not in out_index:
+                    raise CoSimulationError(f"cannot record {'.'.join(r)}: not an output of the system")
+            rec_idx = np.array([out_index[r] for r in record], dtype=int)
+            n_rec = self.n_steps // self.decimation + 1
+            times = np.empty(n_rec)
+            data = np.empty((n_rec, len(rec_idx)))
+            results = Results([".".join(r) for r in record], times[:0], data[:0])
+            offsets = {n: out_index[(n, instances[n].outputs[0])] for n in order if instances[n].outputs}
+
+            # --- instantiate, parameters, initialize
+            for n in order:
+                inst = instances[n]
+                inst.instantiate()
+                inst.slave.setupExperiment(startTime=self.start_time)
+                inst.slave.enterInitializationMode()
+                params = spec.parameters.get(n, {})
+                reals = {k: v for k, v in params.items() if inst.vars[k].type == "Real"}
+                others = {k: v for k, v in params.items() if inst.vars[k].type != "Real"}
+                if reals:
+                    inst.slave.setReal([inst.vr(k) for k in reals], [float(v) for v in reals.values()])
+                for k, v in others.items():
+                    if inst.vars[k].type == "Integer":
+                        inst.slave.setInteger([inst.vr(k)], [int(v)])
+                    else:
+                        inst.slave.setBoolean([inst.vr(k)], [bool(v)])
+            for n in order:
+                try:
+                    instances[n].slave.exitInitializationMode()
+                except Exception as exc:
+                    raise CoSimulationError(f"{n}: initialization failed: {logger.last_error(n) or exc}") from None
+
+            # --- the loop
+            h, gs = self.step, self.algorithm == "gauss-seidel"
+            plan = [(instances[n], sources[n], offsets.get(n, 0)) for n in order]
+            k_rec = 0
+            t_io = t_step = 0.0
+            next_report = 0.1
+            for k in range(self.n_steps + 1):
+                t = self.start_time + k * h
+                t0 = _time.perf_counter()
+                if gs:
+                    for inst, src, off in plan:
+                        if inst.n_in:
+                            np.take(values, src, out=inst.in_buf[: inst.n_in])
+                            _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
+                        if inst.n_out:
+                            _call(inst, "fmi2GetReal", inst._get(inst._component, inst.out_vr, inst.n_out, inst.out_ptr), t, logger)
+                            values[off:off + inst.n_out] = inst.out_buf[: inst.n_out]
+                else:
+                    for inst, src, off in plan:
+                        if inst.n_out:
+                            _call(inst, "fmi2GetReal", inst._get(inst._component, inst.out_vr, inst.n_out, inst.out_ptr), t, logger)
+                            values[off:off + inst.n_out] = inst.out_buf[: inst.n_out]
+                    for inst, src, off in plan:
+                        if inst.n_in:
+                            np.take(values, src, out=inst.in_buf[: inst.n_in])
+                            _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
+                if k % self.decimation == 0:
+                    times[k_rec] = t
+                    np.take(values, rec_idx, out=data[k_rec])
+                    k_rec += 1
+                    results.time, results.values = times[:k_rec], data[:k_rec]
+                if k == self.n_steps:
+                    break
+                t1 = _time.perf_counter()
+                for inst, _, _ in plan:
+                    _call(inst, "fmi2DoStep", inst._step(inst._component, t, h, 1), t, logger)
+                t2 = _time.perf_counter()
+                t_io += t1 - t0
+                t_step += t2 - t1
+                if self.progress and (k + 1) / self.n_steps >= next_report:
+                    print(f"  {100 * (k + 1) / self.n_steps:3.0f}%  t={t + h:.4g} s  "
+                          f"wall {_time.perf_counter() - wall0:.1f} s", file=sys.stderr, flush=True)
+                    next_report += 0.1
+            self.timing = {"exchange_s": t_io, "do_step_s": t_step, "steps": self.n_steps}
+            return results
+        except CoSimulationError as exc:
+            exc.results = results
+            raise
+        except Exception as exc:
+            raise CoSimulationError(f"co-simulation failed at t={t:.9g}: {type(exc).__name__}: {exc}", results) from exc
+        finally:
+            for inst in instances.values():
+                inst.free()
+            self.timing["wall_s"] = _time.perf_counter() - wall0

@@ -1,0 +1,128 @@
+"""The shipped scenarios: the paper's loop and a practical variant, each with DSC-wAFA and
+DSC-woAFA. Their SSDs live in orchestrator/ssd/ (generated from this file by
+`spacerobot ssd`, checked by a test); `spacerobot build` packs them with the FMUs into .ssp
+files that external masters (libcosim, OMSimulator) read unchanged.
+
+Connections follow CONVENTIONS.md: every input is connected to the one output of the same
+name (plant q0 -> slow controller q0, slow controller tau_c0 -> fast controller tau_c0 and
+actuator tau_c0, ...).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, List
+
+from plant import table1
+
+from .system import Connection, SystemSpec, pack_ssp, read_ssp, write_ssd
+
+SSD_DIR = Path(__file__).resolve().parent / "ssd"
+
+# instance name -> FMU model name
+COMPONENTS = {
+    "reference": "Reference",
+    "plant": "SpaceRobotPlant",
+    "slow_controller": "SlowController",
+    "fast_controller": "FastController",
+    "actuator": "DeadZoneActuator",
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    step: float                                    # default communication step, s
+    parameters: Dict[str, Dict[str, object]] = field(default_factory=dict)
+    stop_time: float = table1.STOP_TIME
+
+
+# Default steps: the largest "round" step below the stable limit that `spacerobot stable-step`
+# reports for Gauss-Seidel (see README, "Stable communication steps").
+PAPER_STEP = 5e-5
+PRACTICAL_STEP = 1e-3
+PRACTICAL_HUB_INERTIA = 0.05       # kg m^2 per joint: a small motor and gearbox rotor
+
+SCENARIOS: Dict[str, Scenario] = {}
+for _variant, _afa in (("wAFA", True), ("woAFA", False)):
+    SCENARIOS[f"paper_{_variant}"] = Scenario(
+        f"paper_{_variant}",
+        f"The paper's model and controllers (Table 1), DSC-{_variant}, at a stable step",
+        PAPER_STEP, {"slow_controller": {"use_approximator": _afa}})
+    SCENARIOS[f"practical_{_variant}"] = Scenario(
+        f"practical_{_variant}",
+        f"Joint hubs of {PRACTICAL_HUB_INERTIA} kg m^2 and the discrete-time LQR, DSC-{_variant}, at 1 ms",
+        PRACTICAL_STEP,
+        {"slow_controller": {"use_approximator": _afa},
+         "plant": {"hub_inertia1": PRACTICAL_HUB_INERTIA, "hub_inertia2": PRACTICAL_HUB_INERTIA},
+         "fast_controller": {"design": 1, "sample_period": PRACTICAL_STEP}})
+
+
+def connections_by_name(model_descriptions: Dict[str, object]) -> List[Connection]:
+    """Connect every input to the unique output of the same name in another instance."""
+    outputs = {}
+    for inst, md in model_descriptions.items():
+        for v in md.modelVariables:
+            if v.causality == "output":
+                if v.name in outputs:
+                    raise ValueError(f"output {v.name} of {inst} also in {outputs[v.name]}")
+                outputs[v.name] = inst
+    conns = []
+    for inst, md in model_descriptions.items():
+        for v in md.modelVariables:
+            if v.causality == "input":
+                if v.name not in outputs:
+                    raise ValueError(f"input {inst}.{v.name} has no output of that name")
+                conns.append(Connection(outputs[v.name], v.name, inst, v.name))
+    return conns
+
+
+def system_spec(scenario: Scenario, fmu_dir: Path) -> SystemSpec:
+    from fmpy import read_model_description
+    comps = {inst: Path(fmu_dir) / f"{model}.fmu" for inst, model in COMPONENTS.items()}
+    for inst, path in comps.items():
+        if not path.is_file():
+            raise FileNotFoundError(f"{inst}: FMU {path} not found (run `spacerobot build`)")
+    mds = {inst: read_model_description(str(p)) for inst, p in comps.items()}
+    params = {k: dict(v) for k, v in scenario.parameters.items()}
+    return SystemSpec(scenario.name, comps, connections_by_name(mds), params, scenario.stop_time)
+
+
+def ssd_text(scenario: Scenario, fmu_dir: Path) -> str:
+    from fmpy import read_model_description
+    spec = system_spec(scenario, fmu_dir)
+    connectors = {}
+    for inst, path in spec.components.items():
+        md = read_model_description(str(path))
+        connectors[inst] = [(v.name, v.causality, v.unit) for v in md.modelVariables
+                            if v.causality in ("input", "output")]
+    return write_ssd(spec, connectors, scenario.description)
+
+
+def write_ssds(fmu_dir: Path, out_dir: Path = SSD_DIR) -> List[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for sc in SCENARIOS.values():
+        p = out_dir / f"{sc.name}.ssd"
+        p.write_text(ssd_text(sc, fmu_dir))
+        paths.append(p)
+    return paths
+
+
+def build_ssps(fmu_dir: Path, out_dir: Path) -> Dict[str, Path]:
+    """Pack every shipped SSD with the built FMUs into out_dir/<scenario>.ssp."""
+    return {name: pack_ssp(SSD_DIR / f"{name}.ssd", fmu_dir, Path(out_dir) / f"{name}.ssp") for name in SCENARIOS}
+
+
+def load(name_or_path: str, ssp_dir: Path) -> SystemSpec:
+    """A shipped scenario by name (its packed .ssp in ssp_dir) or any .ssp file."""
+    path = Path(name_or_path)
+    if path.suffix != ".ssp":
+        if name_or_path not in SCENARIOS:
+            raise KeyError(f"unknown scenario {name_or_path!r}; shipped: {', '.join(SCENARIOS)}")
+        path = Path(ssp_dir) / f"{name_or_path}.ssp"
+    spec = read_ssp(path)
+    if path.stem in SCENARIOS:
+        spec.stop_time = SCENARIOS[path.stem].stop_time
+    return spec
