@@ -258,6 +258,9 @@ class SpaceRobotSlave(Fmi2Slave):
     def _compute_outputs(self):
         pass
 
+    def _after_restore(self):
+        """Called after an FMU state was restored and the model rebuilt."""
+
     # ------------------------------------------------------------------ FMU state
     def _get_fmu_state(self):
         state = {name: getattr(self, name) for name in self._parameters}
@@ -270,6 +273,7 @@ class SpaceRobotSlave(Fmi2Slave):
             setattr(self, name, value)
         if self._initialized:
             self._build()       # derived objects follow the restored parameters
+            self._after_restore()
         self._outputs_dirty = True
 
     @staticmethod

@@ -65,12 +65,12 @@ class FastController(SpaceRobotSlave):
                                           nominal_plant=PlantParameters.for_structure(self.MODES))
         q_design = [getattr(self, f"q_design{i}") for i in range(lay.n_q)]
         self.controller = FastControllerModel(params, q_design=q_design)
-        if self._gain_state is not None:        # restored FMU state: the scheduled gain too
-            self.controller.K, self.controller._K, self.controller._next_reschedule = \
-                (np.array(self._gain_state[0]), np.array(self._gain_state[0]), self._gain_state[1])
+
+    def _after_restore(self):
+        self.controller.restore_gain_state(self._gain_state)     # the scheduled gain too
 
     def _reset_state(self):
-        self._gain_state = (self.controller.K.copy(), self.controller._next_reschedule)
+        self._gain_state = self.controller.gain_state()
 
     def _compute_outputs(self):
         lay = self.layout
@@ -82,4 +82,4 @@ class FastController(SpaceRobotSlave):
         # Gain scheduling happens at communication points, with the q measured there.
         if self.controller.maybe_reschedule(t + h, self.u[: self.layout.n_q]):
             self._outputs_dirty = True
-        self._gain_state = (self.controller.K.copy(), self.controller._next_reschedule)
+        self._gain_state = self.controller.gain_state()

@@ -23,11 +23,18 @@ integrals: after set-up, no integral over X is evaluated again.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.linalg import lapack
 
 from .parameters import PlantParameters, StateLayout
 from .shapes import LinkShapes
+
+
+@lru_cache(maxsize=8)
+def _leggauss(n: int):
+    return np.polynomial.legendre.leggauss(n)
 
 
 class SpaceRobotModel:
@@ -372,7 +379,7 @@ class SpaceRobotModel:
         out = {"base": np.array([r0c.real, r0c.imag]), "joints": [], "links": [], "weights": []}
         for i, link in enumerate(self.links, start=1):
             if gauss:
-                Xg, wg = np.polynomial.legendre.leggauss(n_points)
+                Xg, wg = _leggauss(n_points)
                 X, w = 0.5 * link.length * (Xg + 1), 0.5 * link.length * wg
             else:
                 X, w = np.linspace(0.0, link.length, n_points), None
