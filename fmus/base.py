@@ -155,10 +155,15 @@ class SpaceRobotSlave(Fmi2Slave):
                 SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNIT_DEFINITIONS[name].items()})
         position = list(root).index(root.find("CoSimulation")) + 1
         root.insert(position, units)
+        by_name = {v.name: v for v in self.vars.values()}
         for sv in root.find("ModelVariables"):
             real = sv.find("Real")
             if real is not None:
                 real.set("unit", self._units[sv.get("name")])
+                if real.get("start") is not None:
+                    # pythonfmu writes %.16g, which does not round-trip a double (pi/2 came back
+                    # 4e-16 off); repr does.
+                    real.set("start", repr(float(by_name[sv.get("name")].getter())))
         structure = root.find("ModelStructure")
         for child in list(structure):
             structure.remove(child)

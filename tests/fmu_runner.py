@@ -17,13 +17,19 @@ def open_fmu(path, instance_name="instance", parameters=None, start_time=0.0):
     slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
                       instanceName=instance_name)
     vr = {v.name: v.valueReference for v in md.modelVariables}
+    types = {v.name: v.type for v in md.modelVariables}
     slave.instantiate()
     try:
         slave.setupExperiment(startTime=start_time)
         slave.enterInitializationMode()
-        if parameters:
-            names = list(parameters)
-            slave.setReal([vr[n] for n in names], [float(parameters[n]) for n in names])
+        for name, value in (parameters or {}).items():
+            kind = types[name]
+            if kind == "Integer":
+                slave.setInteger([vr[name]], [int(value)])
+            elif kind == "Boolean":
+                slave.setBoolean([vr[name]], [bool(value)])
+            else:
+                slave.setReal([vr[name]], [float(value)])
         slave.exitInitializationMode()
         yield slave, vr
     finally:

@@ -1,0 +1,204 @@
+"""Component-level validation of the controller FMUs through fmpy: each agrees with the pure
+code it wraps, its outputs are direct feedthrough (no hidden delay), it is well formed."""
+import ast
+import gc
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+from controllers.dead_zone import DeadZoneParameters, actuator_output
+from controllers.dsc import SlowController, SlowControllerParameters
+from controllers.lqr import FastController
+from controllers.reference import Reference, ReferenceParameters
+from plant import table1
+from tests.fmu_runner import open_fmu
+
+REPO = Path(__file__).resolve().parent.parent
+ALL_FMUS = ["SpaceRobotPlant", "Reference", "SlowController", "FastController", "DeadZoneActuator"]
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_every_fmu_validates(fmu_dir, name):
+    assert validate_fmu(str(fmu_dir / f"{name}.fmu")) == []
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_model_description_complete(fmu_dir, name):
+    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+    inputs = {v for v in md.modelVariables if v.causality == "input"}
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit, v.name
+    for out in md.outputs:
+        deps = set(out.dependencies)
+        # controllers and actuator: every output depends on exactly its inputs; plant/reference: none
+        assert deps == (inputs if name not in ("SpaceRobotPlant", "Reference") else set()), out.variable.name
+    assert md.defaultExperiment is not None
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+
+
+def test_table1_defaults_are_parameters(fmu_dir):
+    start = lambda fmu, var: float({v.name: v for v in read_model_description(str(fmu_dir / f"{fmu}.fmu")).modelVariables}[var].start)
+    assert start("SlowController", "c1") == table1.C1 and start("SlowController", "c2") == table1.C2
+    assert start("SlowController", "beta1") == table1.BETA1 and start("SlowController", "beta2") == table1.BETA2
+    assert start("SlowController", "lambda1") == table1.LAMBDA1 and start("SlowController", "lambda2") == table1.LAMBDA2
+    assert start("SlowController", "n_rules") == table1.N_RULES
+    assert start("FastController", "Q") == table1.LQR_Q and start("FastController", "R") == table1.LQR_R
+    for i in range(3):
+        assert start("Reference", f"q_desired{i}") == table1.Q_DESIRED[i]
+
+
+@pytest.mark.parametrize("arrangement", [0, 1])
+def test_dead_zone_actuator_static_map(fmu_dir, arrangement):
+    """Points in every region and exactly on the boundaries; equals the pure map to 1e-15
+    (identical arithmetic); the base channel passes through."""
+    pure = DeadZoneParameters(arrangement=("slow_command", "joint_command")[arrangement])
+    bl, br = pure.b_l[0], pure.b_r[0]
+    cases = [(-20.0, 0.0), (bl, 0.0), (0.5 * bl, 0.0), (0.0, 0.0), (0.5 * br, 0.0), (br, 0.0), (20.0, 0.0),
+             (3.0, 3.0), (-3.0, -3.0), (br - 1.0, 2.0), (bl + 1.0, -2.0)]
+    with open_fmu(fmu_dir / "DeadZoneActuator.fmu", parameters={"arrangement": arrangement}) as (s, vr):
+        tau_out = [vr[f"tau{i}"] for i in range(3)]
+        tau_in = [vr[f"tau_c{i}"] for i in range(3)] + [vr[f"tau_f{i}"] for i in range(3)]
+        for tc, tf in cases:
+            tau_c = np.array([tc, tc, -tc])
+            tau_f = np.array([tf, tf, tf])
+            s.setReal(tau_in, list(tau_c) + list(tau_f))
+            got = np.array(s.getReal(tau_out))        # read right after set: direct feedthrough
+            want = actuator_output(tau_c, tau_f, pure)
+            assert np.allclose(got, want, rtol=0, atol=1e-15), (tc, tf, got, want)
+            assert got[0] == tc + tf                   # the base channel has no dead zone
+
+
+def test_reference_profiles(fmu_dir):
+    for profile in (0, 1):
+        pure = Reference(ReferenceParameters(profile=("constant", "quintic")[profile], duration=2.0))
+        with open_fmu(fmu_dir / "Reference.fmu", parameters={"profile": profile, "duration": 2.0}) as (s, vr):
+            names = [f"{p}{i}" for p in ("qd", "dqd", "ddqd") for i in range(3)]
+            h = 0.1
+            for k in range(30):
+                got = np.array(s.getReal([vr[n] for n in names]))
+                want = np.concatenate(pure.at(k * h))
+                assert np.allclose(got, want, rtol=0, atol=1e-14), (profile, k)
+                s.doStep(k * h, h)
+
+
+def _fmu_set(s, vr, names, values):
+    s.setReal([vr[n] for n in names], [float(v) for v in values])
+
+
+def test_slow_controller_matches_pure_code(fmu_dir):
+    """Inputs held over each step: outputs after every step equal the pure controller's
+    output after the same exact updates (same code, so to round-off, 1e-12)."""
+    rng = np.random.default_rng(11)
+    for use_afa in (True, False):
+        ctrl = SlowController(SlowControllerParameters(use_approximator=use_afa))
+        in_names = [f"{p}{i}" for p in ("q", "dq", "qd", "dqd") for i in range(3)]
+        with open_fmu(fmu_dir / "SlowController.fmu", parameters={"use_approximator": use_afa}) as (s, vr):
+            out = [vr[f"tau_c{i}"] for i in range(3)]
+            state = None
+            h = 1e-3
+            q = np.array(table1.Q_INITIAL)
+            for k in range(50):
+                q = q + 0.01 * rng.normal(size=3)
+                dq = rng.normal(size=3)
+                qd, dqd = np.array(table1.Q_DESIRED), np.zeros(3)
+                _fmu_set(s, vr, in_names, np.concatenate([q, dq, qd, dqd]))
+                if state is None:
+                    state = ctrl.initial_state(q, dq, qd, dqd)
+                got = np.array(s.getReal(out))
+                want = ctrl.output(state, q, dq, qd, dqd)
+                assert np.allclose(got, want, rtol=1e-12, atol=1e-12), (use_afa, k, got, want)
+                s.doStep(k * h, h)
+                state = ctrl.update(state, q, dq, qd, dqd, h)
+
+
+def test_fast_controller_matches_pure_code(fmu_dir):
+    rng = np.random.default_rng(12)
+    ctrl = FastController()
+    names = ["q0", "q1", "q2", "xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi"]
+    in_names = names + ["d" + n for n in names] + [f"tau_c{i}" for i in range(3)]
+    with open_fmu(fmu_dir / "FastController.fmu") as (s, vr):
+        out = [vr[f"tau_f{i}"] for i in range(3)]
+        for k in range(20):
+            x = np.concatenate([np.array(table1.Q_DESIRED) + 0.2 * rng.normal(size=3), 0.01 * rng.normal(size=5)])
+            v = 0.3 * rng.normal(size=8)
+            tau_c = 10 * rng.normal(size=3)
+            _fmu_set(s, vr, in_names, np.concatenate([x, v, tau_c]))
+            got = np.array(s.getReal(out))
+            want = ctrl.output(x[:3], v[:3], x[3:], v[3:], tau_c)
+            assert np.allclose(got, want, rtol=1e-12, atol=1e-9), (k, got, want)
+            s.doStep(k * 1e-3, 1e-3)
+
+
+def test_direct_feedthrough_has_no_delay(fmu_dir):
+    """Set an input, read the output at the same communication point: it already reflects
+    the new input (CONVENTIONS.md: no hidden one-step delay)."""
+    with open_fmu(fmu_dir / "DeadZoneActuator.fmu") as (s, vr):
+        s.setReal([vr["tau_c0"]], [1.0])
+        assert s.getReal([vr["tau0"]])[0] == 1.0
+        s.setReal([vr["tau_c0"]], [2.5])
+        assert s.getReal([vr["tau0"]])[0] == 2.5
+
+
+def test_reinstantiation_in_one_process(fmu_dir):
+    """pythonfmu 0.7 regression: the same FMU instantiated and freed 100 times in one process
+    (this crashed the host at the third instantiation before the launcher guard)."""
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave
+    path = fmu_dir / "DeadZoneActuator.fmu"
+    md = read_model_description(str(path))
+    unzip = extract(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    for i in range(100):
+        s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=f"i{i}")
+        s.instantiate()
+        s.setupExperiment(startTime=0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        s.setReal([vr["tau_c1"]], [10.0])
+        assert s.getReal([vr["tau1"]])[0] == pytest.approx(5.0)    # 10 - b_r with unit slope
+        s.doStep(0.0, 1e-3)
+        s.terminate()
+        s.freeInstance()
+        if i % 20 == 0:
+            gc.collect()
+
+
+def test_all_fmus_in_one_process(fmu_dir):
+    """Five FMUs at once in one interpreter: each uses its own bundled package."""
+    import sys
+    from contextlib import ExitStack
+    with ExitStack() as stack:
+        opened = [stack.enter_context(open_fmu(fmu_dir / f"{n}.fmu", instance_name=n)) for n in ALL_FMUS]
+        bundles = sorted(m for m in sys.modules if m.startswith("srfmu_") and m.count(".") == 0)
+        assert bundles == sorted(f"srfmu_{n.lower()}" for n in ALL_FMUS)
+        for s, vr in opened:
+            s.doStep(0.0, 1e-3)
+
+
+def test_pure_layers_import_no_fmi():
+    """plant/ and controllers/ are pure numerics: no pythonfmu, no fmpy."""
+    for folder in ("plant", "controllers"):
+        for path in (REPO / folder).rglob("*.py"):
+            tree = ast.parse(path.read_text())
+            for node in ast.walk(tree):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.module:
+                    names = [node.module]
+                for n in names:
+                    assert not n.split(".")[0] in ("pythonfmu", "fmpy", "fmus", "orchestrator"), (path, n)
+
+
+def test_bundled_imports_are_rewritable():
+    """The builder rewrites `from plant ...` style imports; plain `import plant` cannot be."""
+    from fmus.build import rewrite_imports
+    for folder in ("plant", "controllers", "fmus"):
+        for path in (REPO / folder).rglob("*.py"):
+            rewrite_imports(path.read_text(), "pkg", str(path))       # raises on a plain import
