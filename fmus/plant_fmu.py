@@ -18,6 +18,10 @@ from plant.parameters import ParameterError, PlantParameters, StateLayout
 
 # A state this large means the integration has diverged (the plant has no such motion).
 DIVERGENCE_LIMIT = 1e6
+# Assumed modes and a linear spring are small-deflection models: a modal coordinate (or chi)
+# beyond this fraction of its link length (of l0 for chi) is outside their validity, and in
+# practice means a diverged closed loop (the paper's largest transient is 0.11 m on 1.5 m).
+DEFLECTION_LIMIT = 0.5
 
 
 class SpaceRobotPlant(SpaceRobotSlave):
@@ -49,6 +53,8 @@ class SpaceRobotPlant(SpaceRobotSlave):
         self._flex_names = lay.names()[lay.n_q:]
         for name in self._flex_names:
             P(f"zeta_{name}", 0.0, "1", f"Modal damping ratio of {name} (0 in the paper)")
+        P("deflection_limit", DEFLECTION_LIMIT, "1",
+          "Largest |xi| (|chi|) as a fraction of its link length (l0): beyond, doStep fails")
         P("substep_fraction", SUBSTEP_FRACTION, "1",
           "Integrator substep times the highest natural frequency (RK4; 0.05 keeps 1e-4 accuracy)")
 
@@ -100,6 +106,14 @@ class SpaceRobotPlant(SpaceRobotSlave):
                 raise ParameterError(f"{name}={getattr(self, name)!r}: must be finite")
         self.model = SpaceRobotModel(params)
         x0 = np.array([getattr(self, n) for n in self._init_names[: self.layout.n]])
+        if not self.deflection_limit > 0:
+            raise ParameterError(f"deflection_limit={self.deflection_limit!r}: must be > 0")
+        lay = self.layout
+        bound = np.zeros(lay.n)
+        for i in range(1, params.n_links + 1):
+            bound[lay.xi_of_link(i)] = self.deflection_limit * params.lengths[i - 1]
+        bound[lay.chi] = self.deflection_limit * params.l0
+        self._deflection_bound = bound[lay.n_q:]
         self.integrator = PlantIntegrator(self.model, x_ref=np.where(np.arange(x0.size) < self.layout.n_q, x0, 0.0),
                                           substep_fraction=self.substep_fraction)
 
@@ -115,6 +129,13 @@ class SpaceRobotPlant(SpaceRobotSlave):
             name = names[bad] if bad < len(names) else "d" + names[bad - len(names)]
             raise StepFailure(f"plant state diverged: {name}={y[bad]!r} at t={t + h} "
                               f"(communication step {h} too large for the closed loop?)")
+        flex = np.abs(y[self.layout.n_q:self.layout.n])
+        if np.any(flex > self._deflection_bound):
+            j = int(np.argmax(flex / self._deflection_bound))
+            name = self.layout.names()[self.layout.n_q + j]
+            raise StepFailure(f"{name}={y[self.layout.n_q + j]:.4g} m at t={t + h:.9g}: beyond the small-deflection "
+                              f"bound {self._deflection_bound[j]:.3g} m (deflection_limit x length); the closed "
+                              f"loop has diverged (communication step {h} too large?)")
         self.y = y
 
     def _energy(self):

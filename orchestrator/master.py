@@ -8,7 +8,8 @@ The loop reads top to bottom, like FMPy's simulateCS:
                       computed at t and read its outputs (direct feedthrough: tau(t_k) is
                       made from y(t_k) with no extra delay);
         Jacobi:       read every output (feedthrough outputs from the inputs of t_{k-1}),
-                      then set every input: each feedthrough link is delayed by one step;
+                      then set every input: each feedthrough link is delayed by one step
+                      (at t0 the chain is resolved as in Gauss-Seidel: consistent initial values);
         record every `decimation`-th point; doStep every FMU over [t, t + h]
     terminate and free every FMU (also on error)
 
@@ -118,8 +119,12 @@ class _Instance:
         self.outputs = [u.variable.name for u in self.md.outputs]
 
     def instantiate(self):
-        self.slave.instantiate(callbacks=self._callbacks)
+        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
         self.instantiated = True
+        # pythonfmu forwards messages only with debug logging on: ask for the status categories
+        # (warnings and errors, which name the variable and time), not for chatter.
+        categories = [c.name for c in self.md.logCategories if c.name.startswith("logStatus")]
+        self.slave.setDebugLogging(True, categories)
         f = self.slave._functions
         self._set = f["fmi2SetReal"]
         self._get = f["fmi2GetReal"]
@@ -291,14 +296,22 @@ class CoSimulation:
             for k in range(self.n_steps + 1):
                 t = self.start_time + k * h
                 t0 = _time.perf_counter()
-                if gs:
+                if gs or k == 0:
+                    # (Jacobi too at t0: consistent initial values through the chain, so that no
+                    # FMU starts from the start values of unconnected inputs)
+                    # outputs known at t first (no feedthrough), then the algebraic chain in
+                    # dependency order, then the inputs of the FMUs without feedthrough
                     for inst, src, off in plan:
-                        if inst.n_in:
+                        if inst.feedthrough and inst.n_in:
                             np.take(values, src, out=inst.in_buf[: inst.n_in])
                             _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
                         if inst.n_out:
                             _call(inst, "fmi2GetReal", inst._get(inst._component, inst.out_vr, inst.n_out, inst.out_ptr), t, logger)
                             values[off:off + inst.n_out] = inst.out_buf[: inst.n_out]
+                    for inst, src, off in plan:
+                        if not inst.feedthrough and inst.n_in:
+                            np.take(values, src, out=inst.in_buf[: inst.n_in])
+                            _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
                 else:
                     for inst, src, off in plan:
                         if inst.n_out:
