@@ -102,18 +102,20 @@ def run_scenario(name: str, step=None, stop_time=None, overrides=(), algorithm="
 
 
 def _warn_if_unstable(name, step, algorithm, overrides):
+    """Warn when the linearized sampled loop (orchestrator/stability.py) is unstable at `step`;
+    one spectral-radius evaluation, plus the bisection for the limit only when it is."""
     try:
-        from .stability import stable_step
-    except ImportError:
-        return
-    try:
+        from .stability import spectral_radius, stable_step
+        rho = spectral_radius(name, step, algorithm, overrides=list(overrides) or None)
+        if rho < 1.0:
+            return
         limit = stable_step(name, algorithm, overrides=list(overrides) or None)["step"]
     except Exception as exc:  # the analysis is advice; never block a run on it
-        print(f"note: stable-step analysis unavailable ({exc})", file=sys.stderr)
+        print(f"note: stable-step analysis unavailable ({type(exc).__name__}: {exc})", file=sys.stderr)
         return
-    if step > limit:
-        print(f"WARNING: step {step:g} s exceeds the largest stable step {limit:.3g} s of {name} "
-              f"({algorithm}); the sampled loop is expected to diverge.", file=sys.stderr)
+    print(f"WARNING: step {step:g} s exceeds the largest stable step {limit:.3g} s of {name} "
+          f"({algorithm}; spectral radius {rho:.4g} at {step:g} s): the sampled loop is expected to "
+          f"diverge. See `spacerobot stable-step {name}`.", file=sys.stderr)
 
 
 def cmd_build(args):
