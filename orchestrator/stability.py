@@ -506,7 +506,7 @@ def main(argv=None):
             lq = a["lqr_fast_subsystem_pole"]
             print(f"{name:18s} {alg:13s} {r['step']:13.4g} {_fmt(r['rho_below'], '{:.9f}'):>11s} "
                   f"{_fmt(r['rho_above'], '{:.6f}'):>11s} {br:>22s} "
-                  f"{r['rho_at_default_step']:11.6f}  {p.real:.4g}{p.imag:+.3g}j; {lq.real:.4g}{lq.imag:+.3g}j"
+                  f"{r['rho_at_default_step']:11.9f}  {p.real:.4g}{p.imag:+.3g}j; {lq.real:.4g}{lq.imag:+.3g}j"
                   f"  (default step {a['default_step']:g} s)", flush=True)
 
 

@@ -1,0 +1,279 @@
+"""The paper's figures and numbers from two co-simulations (DSC-wAFA and DSC-woAFA).
+
+`write_report(results, out_dir, meta)` takes {"wAFA": Results, "woAFA": Results} (master
+Results recording at least reference.qd*, plant.q*, plant.xi*, plant.chi, actuator.tau*,
+slow_controller.tau_c*, fast_controller.tau_f*; a missing run or signal is reported as missing,
+not invented) and writes into out_dir:
+
+- fig04..fig15 PNGs equivalent to the paper's Figs. 4-15 (orchestrator/plots.py);
+- metrics.json: the numbers below, ours and the paper's;
+- report.md: the metrics beside the paper's values, with where and why we differ.
+
+Metrics (the paper's, from its simulation section):
+- tracking error e = q - q_d (Eq. 42 / Eq. 24's s1): max |e_i| over t in [18, 20] s (Fig. 7:
+  wAFA 1.1e-3, 5e-4, 1.1e-4 rad; Fig. 8: woAFA 1.4e-3, 0.03, 0.1 rad);
+- modal coordinates xi_ij (Eq. 2) and the base spring chi: peak |.| and its time (Figs. 9-13:
+  B1 mode 1 0.11 m at 1.5 s, mode 2 0.005 m at 0.2 s, B2 mode 1 0.027 m at 0.7 s, mode 2
+  0.008 m at 0.06 s, spring 0.011 m at 1.58 s, all from DSC-wAFA), the amplitude after 4 s
+  (paper, DSC-woAFA: +-0.02, +-0.012, +-0.005, +-0.005, +-0.0015 m; DSC-wAFA "to zero") and the
+  residual max |.| over [18, 20] s;
+- torques (Figs. 14-15): RMS over the run and over [18, 20] s of the applied tau (Eq. 21), the
+  slow command tau_c (Eq. 34) and the fast command tau_f (Eq. 57).
+If a run ends before 20 s, the window is its last 2 s and the report says so.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Dict, Optional
+
+import numpy as np
+
+from . import plots
+
+VARIANTS = ("wAFA", "woAFA")
+COORDS = ("q0", "q1", "q2")
+FLEX = ("xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi")
+FLEX_LABEL = {"xi1_1": "B1 mode 1", "xi1_2": "B1 mode 2", "xi2_1": "B2 mode 1", "xi2_2": "B2 mode 2",
+              "chi": "base spring chi"}
+TORQUES = {"tau": "actuator.tau", "tau_c": "slow_controller.tau_c", "tau_f": "fast_controller.tau_f"}
+
+# The paper's numbers (simulation section, Figs. 7-13); None where it gives none.
+PAPER = {
+    "e_max": {"wAFA": (1.1e-3, 5e-4, 1.1e-4), "woAFA": (1.4e-3, 0.03, 0.1)},
+    "peak": {"xi1_1": (0.11, 1.5), "xi1_2": (0.005, 0.2), "xi2_1": (0.027, 0.7), "xi2_2": (0.008, 0.06),
+             "chi": (0.011, 1.58)},                       # DSC-wAFA: (m, s)
+    "after4_woAFA": {"xi1_1": 0.02, "xi1_2": 0.012, "xi2_1": 0.005, "xi2_2": 0.005, "chi": 0.0015},
+}
+AGREE_FACTOR = 3.0      # "same order" if within this factor of the paper's value
+
+
+def _window(r, t0=18.0, t1=20.0):
+    """The paper's [18, 20] s, or the last 2 s of a shorter run."""
+    T = float(r.time[-1]) if len(r.time) else 0.0
+    if T + 1e-9 >= t1:
+        return (t0, t1), True
+    return (max(0.0, T - 2.0), T), False
+
+
+def _sel(r, t0, t1):
+    return (r.time >= t0 - 1e-9) & (r.time <= t1 + 1e-9)
+
+
+def _get(r, name):
+    return r[name] if name in r.names else None
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x)))) if x is not None and x.size else None
+
+
+def metrics(r) -> dict:
+    """The metrics of one run (module docstring); absent signals give None."""
+    (t0, t1), full = _window(r)
+    sel = _sel(r, t0, t1)
+    out = {"t_end": float(r.time[-1]) if len(r.time) else None, "window": [t0, t1], "window_is_paper": full}
+    e_max, e_rms = [], []
+    for i, c in enumerate(COORDS):
+        q, qd = _get(r, f"plant.{c}"), _get(r, f"reference.qd{i}")
+        if q is None or qd is None:
+            e_max.append(None); e_rms.append(None)
+            continue
+        e = q - qd
+        e_max.append(float(np.max(np.abs(e[sel]))) if sel.any() else None)
+        e_rms.append(_rms(e[sel]))
+    out["e_max"], out["e_rms"] = e_max, e_rms
+    flex = {}
+    after4 = r.time >= 4.0 - 1e-9
+    for n in FLEX:
+        x = _get(r, f"plant.{n}")
+        if x is None:
+            flex[n] = None
+            continue
+        k = int(np.argmax(np.abs(x)))
+        flex[n] = {"peak": float(abs(x[k])), "t_peak": float(r.time[k]),
+                   "after4": float(np.max(np.abs(x[after4]))) if after4.any() else None,
+                   "residual": float(np.max(np.abs(x[sel]))) if sel.any() else None}
+    out["flex"] = flex
+    tq = {}
+    for key, prefix in TORQUES.items():
+        chans = [_get(r, f"{prefix}{i}") for i in range(3)]
+        tq[key] = {"rms": [_rms(c) for c in chans],
+                   "rms_window": [_rms(c[sel]) if c is not None else None for c in chans],
+                   "peak": [float(np.max(np.abs(c))) if c is not None else None for c in chans]}
+    out["torque"] = tq
+    # fraction of the slow command the fast command cancels over the window, per channel
+    cancel = []
+    for i in range(3):
+        tc, tf = _get(r, f"slow_controller.tau_c{i}"), _get(r, f"fast_controller.tau_f{i}")
+        if tc is None or tf is None or not sel.any() or not np.any(tc[sel]):
+            cancel.append(None)
+        else:
+            cancel.append(float(-np.mean(tf[sel] * tc[sel]) / np.mean(tc[sel] ** 2)))
+    out["cancel"] = cancel
+    return out
+
+
+def _f(x, fmt="{:.2e}"):
+    return "-" if x is None else fmt.format(x)
+
+
+def _verdict(ours, paper):
+    if ours is None or paper is None:
+        return "n/a"
+    if paper == 0:
+        return "n/a"
+    ratio = ours / paper
+    if 1 / AGREE_FACTOR <= ratio <= AGREE_FACTOR:
+        return "same order"
+    return f"{'larger' if ratio > 1 else 'smaller'} x{ratio if ratio > 1 else 1 / ratio:.0f}"
+
+
+def _arrangement(meta, variant):
+    try:
+        a = meta["runs"][variant]["parameters"]["actuator"]["arrangement"]
+        return ("slow_command", "joint_command")[int(a)]
+    except (KeyError, TypeError, ValueError, IndexError):
+        from controllers import chosen_values as cv
+        return cv.DEAD_ZONE_ARRANGEMENT
+
+
+def _explanations(m: Dict[str, dict], meta: dict) -> list:
+    """Why we differ, from docs/chosen_values.md (the monolithic study) applied to these runs."""
+    lines = []
+    arr = _arrangement(meta, "wAFA" if "wAFA" in m else "woAFA")
+    w, wo = m.get("wAFA"), m.get("woAFA")
+    pw, pwo = PAPER["e_max"]["wAFA"], PAPER["e_max"]["woAFA"]
+    if arr == "joint_command":
+        if w and w["e_max"][1] is not None and (w["e_max"][1] > AGREE_FACTOR * pw[1] or w["e_max"][2] > AGREE_FACTOR * pw[2]):
+            lines.append(
+                "- **DSC-wAFA joints do not converge to the paper's 5e-4 / 1.1e-4 rad.** With the dead zone on the "
+                "whole joint command (a physical actuator, our default `joint_command`), the approximator "
+                "(Eqs. 35-36: near q_d the fuzzy basis O(A) is almost constant, so W^T O + mu is a leaky integral "
+                "of s2 with gain beta1 |O|^2 ~ 17 and leak 0.01 1/s) turns the joint stuck in the dead band into "
+                "a hunting limit cycle: the integral winds up while the joint sits in the band, pushes it out, "
+                "the frictionless joint overshoots. The monolithic continuous-time study (docs/chosen_values.md) "
+                "found no choice of eta2, fuzzy widths, dead-zone width or slope, reference shape or nominal "
+                "mismatch that removes it; peak joint errors stay ~1e-2 rad at 20 s and at 40 s. Equilibria "
+                "inside the band exist with |s1| < 2.9e-4 rad (the order of the paper's bounds), so the paper's "
+                "run may have landed in one; ours do not. In this configuration the late phase of the hunting "
+                "is sensitive to rounding, so co-simulation and monolithic runs agree in amplitude, not pointwise.")
+        if wo and wo["e_max"][1] is not None:
+            pj = PAPER["e_max"]["woAFA"]
+            ratio = wo.get("cancel")
+            txt = (f"- **DSC-woAFA joints stop in the dead zone, as in the paper's Fig. 8**: "
+                   f"{_f(wo['e_max'][1])} and {_f(wo['e_max'][2])} rad against 0.03 and 0.1 "
+                   f"(joint 1 {_verdict(wo['e_max'][1], pj[1])}, joint 2 {_verdict(wo['e_max'][2], pj[2])}). "
+                   "A joint stops where |tau_c + tau_f| enters the band; on the rigid slow loop that is "
+                   "|s1| = b / (1 + c1 c2) = 5/201 = 0.025 rad for our +-5 N m (the paper gives no dead-zone "
+                   "numbers; controllers/chosen_values.py), and the paper's 0.1 rad on joint 2 would need a band "
+                   "of ~+-20 N m.")
+            if ratio and all(x is not None for x in ratio[1:]):
+                txt += (f" Here the fast controller's z_bar(tau_c) term (Eq. 14 with the slow command) cancels "
+                        f"a fraction {ratio[1]:.2f} (joint 1) and {ratio[2]:.2f} (joint 2) of the slow command over "
+                        f"the window (-<tau_f tau_c>/<tau_c^2>), so tau_c can grow to b / (1 - fraction) before the "
+                        f"joint moves, and the stuck error grows by 1 / (1 - fraction) over the rigid-loop value.")
+            lines.append(txt)
+        if w and wo and w["e_max"][0] is not None and wo["e_max"][0] is not None and w["e_max"][0] > wo["e_max"][0]:
+            lines.append(
+                "- **The approximator slows the base** (no dead zone on the base channel): the base's W column and "
+                "the base inertia form a lightly damped oscillator, omega = sqrt(beta1 |O|^2 / M) ~ 0.56 rad/s "
+                "(period ~11 s), decaying at c2 / (2 M) ~ 0.18 1/s, so DSC-wAFA's base error at 18-20 s is larger "
+                "than DSC-woAFA's; the paper's base bounds (1.1e-3, 1.4e-3 rad) are of that order.")
+    else:
+        lines.append(
+            "- **Dead zone on the slow command only (`slow_command`, Eqs. 13 and 19 literally): the dead zone has no "
+            "effect.** The fast controller's P = z - z_bar(tau_c) (Eq. 14 with tau_c in place of tau_s) and its "
+            "high-gain LQR drive the deflections to the quasi-static values tau_c would produce, which it can only "
+            "do by supplying the torque the dead zone removed: z_bar carries a copy of tau_c around the dead zone. "
+            "DSC-woAFA then converges (errors equal to the no-dead-zone case), unlike the paper's Fig. 8.")
+    lines.append(
+        "- **Peak vibrations** (amplitude and time) come from the initial transient, which depends on the "
+        "reference (here the set-point q_d from t = 0, controllers/chosen_values.py) and the dead zone, neither "
+        "specified by the paper: they are compared for their order of magnitude only.")
+    lines.append(
+        "- **Residual vibrations** follow the joints: where a joint hunts (wAFA) or its torque chatters at the edge "
+        "of the band, the LQR keeps damping a forced motion, so the modes do not decay 'to zero' as the paper's "
+        "DSC-wAFA curves do; where the joints stop (woAFA) the torques vanish and the modes decay, instead of the "
+        "paper's sustained +-0.02 m etc.")
+    return lines
+
+
+def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict] = None) -> Path:
+    """Figures, metrics.json and report.md in out_dir (module docstring); returns report.md."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meta = dict(meta or {})
+    results = {v: r for v, r in results.items() if r is not None and len(r.time)}
+    m = {v: metrics(r) for v, r in results.items()}
+    window = next(iter(m.values()))["window"] if m else [18.0, 20.0]
+    figs = plots.all_figures(results, out_dir, tuple(window))
+    (out_dir / "metrics.json").write_text(json.dumps({"ours": m, "paper": PAPER, "meta": meta}, indent=2, default=str))
+
+    L = [f"# DSC-wAFA vs DSC-woAFA: the paper's Figs. 4-15 and numbers", ""]
+    runs = meta.get("runs", {})
+    for v in VARIANTS:
+        if v not in results:
+            L.append(f"- DSC-{v}: **no results**" + (f" ({meta.get('errors', {}).get(v)})" if meta.get("errors", {}).get(v) else ""))
+            continue
+        info = runs.get(v, {}) if isinstance(runs, dict) else {}
+        parts = [f"t = 0..{m[v]['t_end']:.4g} s"]
+        for key, label in (("step", "step"), ("algorithm", "algorithm"), ("wall_time_s", "wall")):
+            if key in info and info[key] is not None:
+                parts.append(f"{label} {info[key]:.4g}{' s' if key != 'algorithm' else ''}" if key != "algorithm"
+                             else f"{label} {info[key]}")
+        err = meta.get("errors", {}).get(v)
+        L.append(f"- DSC-{v}: " + ", ".join(parts) + (f"; **stopped: {err}**" if err else ""))
+    L.append(f"- dead-zone arrangement: `{_arrangement(meta, 'wAFA')}`")
+    for v in VARIANTS:
+        info = runs.get(v, {}) if isinstance(runs, dict) else {}
+        if info.get("parameters"):
+            L.append(f"- DSC-{v} parameters: `{json.dumps(info['parameters'], default=str)}`")
+    full = all(x["window_is_paper"] for x in m.values()) if m else False
+    wlabel = "[18, 20] s" if full else f"[{window[0]:.3g}, {window[1]:.3g}] s (the runs are shorter than 20 s: last 2 s)"
+    L += ["", f"## Tracking errors, max |e| over {wlabel} (rad)", "",
+          "| coordinate | paper wAFA | ours wAFA | | paper woAFA | ours woAFA | |", "|---|---|---|---|---|---|---|"]
+    for i, c in enumerate(COORDS):
+        row = [c]
+        for v in VARIANTS:
+            p = PAPER["e_max"][v][i]
+            o = m[v]["e_max"][i] if v in m else None
+            row += [_f(p), _f(o), _verdict(o, p)]
+        L.append("| " + " | ".join(row) + " |")
+    L += ["", "## Vibrations (m): peak (time), amplitude after 4 s, residual over the window", "",
+          "| signal | paper peak (wAFA) | ours wAFA peak | ours woAFA peak | paper after 4 s (woAFA) | "
+          "ours wAFA after 4 s | ours woAFA after 4 s | ours wAFA residual | ours woAFA residual |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for n in FLEX:
+        pk, pt = PAPER["peak"][n]
+        row = [FLEX_LABEL[n], f"{_f(pk)} ({pt:g} s)"]
+        for v in VARIANTS:
+            f = m.get(v, {}).get("flex", {}).get(n) if v in m else None
+            row.append("-" if not f else f"{_f(f['peak'])} ({f['t_peak']:.3g} s) {_verdict(f['peak'], pk) if v == 'wAFA' else ''}".strip())
+        row.append(_f(PAPER["after4_woAFA"][n]))
+        for key in ("after4", "residual"):
+            for v in VARIANTS:
+                f = m.get(v, {}).get("flex", {}).get(n) if v in m else None
+                row.append("-" if not f else _f(f[key]))
+        L.append("| " + " | ".join(row) + " |")
+    L += ["", "(paper: DSC-wAFA attenuates every mode and the spring 'to zero'; DSC-woAFA keeps the amplitudes of "
+          "the 'after 4 s' column.)", "",
+          f"## Torques (N m): RMS over the run / over {wlabel}", "",
+          "| torque | channel | wAFA RMS | wAFA RMS window | woAFA RMS | woAFA RMS window |", "|---|---|---|---|---|---|"]
+    for key, label in (("tau", "applied tau (Eq. 21)"), ("tau_c", "slow tau_c (Eq. 34)"), ("tau_f", "fast tau_f (Eq. 57)")):
+        for i, ch in enumerate(("base", "joint 1", "joint 2")):
+            row = [label, ch]
+            for v in VARIANTS:
+                t = m[v]["torque"][key] if v in m else None
+                row += [_f(t["rms"][i], "{:.3g}") if t else "-", _f(t["rms_window"][i], "{:.3g}") if t else "-"]
+            L.append("| " + " | ".join(row) + " |")
+    L += ["", "(the paper shows the torques but gives no numbers: they 'converge to zero' with DSC-wAFA and "
+          "oscillate with DSC-woAFA.)", "", "## Where we differ from the paper, and why", ""]
+    L += _explanations(m, meta)
+    L += ["", "## Figures", ""]
+    L += [f"- ![{p.stem}]({p.name})" for p in figs]
+    L.append("")
+    path = out_dir / "report.md"
+    path.write_text("\n".join(L))
+    return path
