@@ -5,18 +5,30 @@
   `InitialUnknowns` with their dependencies, so that `fmpy validate` passes;
 - full-state `fmi2GetFMUstate`/`fmi2SetFMUstate` and serialization by pickle (numpy arrays
   included), returning copies;
-- parameter validation when initialization ends, and a `do_step` that never lets an exception
-  escape: a failure is logged with status error (naming the variable or parameter and the
-  time) and the step returns fmi2Discard instead of killing the host with fmi2Fatal.
+- parameter validation when initialization ends (every Real parameter finite, then the pure
+  model's checks; the message names the FMU parameter), and a `do_step` that never lets an
+  exception escape: a failure is logged with status error (naming the variable or parameter
+  and the time) and the step returns fmi2Discard instead of killing the host with fmi2Fatal;
+- non-finite inputs caught where they are used (doStep, and direct-feedthrough outputs, which
+  then keep their last value instead of becoming NaN), never at fmi2SetReal;
+- output getters that never raise.
 
 pythonfmu turns any Python exception into fmi2Fatal; for a bad parameter at
 `fmi2ExitInitializationMode` there is no other way to refuse, so that one raises after logging.
+pythonfmu 0.7's exception handler also releases the C++ side's references to the instance, its
+class and its log queue, which fmi2FreeInstance then releases again: every Fatal corrupted the
+host's heap (a segfault at the next garbage collection or the second Fatal in a process).
+Every FMI entry point is therefore wrapped (`_fmi_entry`): an exception leaving it first gives
+those three objects the one reference the handler takes (see `_give_handler_references`).
 """
 from __future__ import annotations
 
 import copy
+import ctypes
+import functools
 import math
 import pickle
+import re
 import sys
 import traceback
 from typing import Callable, Dict, Iterable, List, Optional, Sequence
@@ -55,6 +67,62 @@ class StepFailure(Exception):
     """A failure inside doStep that the FMU reports as fmi2Discard with an error log."""
 
 
+class InitializationRejected(ValueError):
+    """Invalid parameters at fmi2ExitInitializationMode (reported as fmi2Fatal by pythonfmu)."""
+
+
+class _InvalidState:
+    """What `_fmu_state_from_bytes` returns for bytes it cannot read (raising there could not be
+    made safe: pythonfmu calls it on the class); `_set_fmu_state` refuses it."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+
+
+def _give_handler_references(slave) -> None:
+    """pythonfmu 0.7 (PySlaveInstance::handle_py_exception -> cleanPyObject) answers a Python
+    exception with Py_XDECREF of the instance, its class and its log queue, without clearing
+    the pointers; fmi2FreeInstance (the destructor) releases them again. Called just before an
+    exception leaves an FMI call, this adds the one reference the handler takes, so that the
+    counts stay right: the instance lives until fmi2FreeInstance, and fmi2Terminate/fmi2Reset
+    after the Fatal stay harmless. (Same raw-count technique as the launcher guard in build.py.)
+    Called outside pythonfmu (a pure-Python test), it only leaks these three objects."""
+    for obj in (slave, type(slave), slave.log_queue):
+        ctypes.c_ssize_t.from_address(id(obj)).value += 1
+
+
+# Methods the C wrapper calls on the instance (PyObject_CallMethod by name).
+FMI_ENTRY_POINTS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
+                    "terminate", "get_real", "get_integer", "get_boolean", "get_string", "set_real",
+                    "set_integer", "set_boolean", "set_string", "_get_fmu_state", "_set_fmu_state",
+                    "_get_log_queue")
+
+
+def _fmi_entry(method):
+    if getattr(method, "_fmi_entry", False):
+        return method
+
+    @functools.wraps(method)
+    def entry(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except BaseException as exc:
+            if not getattr(exc, "_handler_references_given", False):   # once, also when nested
+                _give_handler_references(self)
+                try:
+                    exc._handler_references_given = True
+                except Exception:
+                    pass
+            raise
+
+    entry._fmi_entry = True
+    return entry
+
+
+_INDEXED_FIELD = re.compile(r"^(\w+)\[(\d+)\]=")
+_PLAIN_FIELD = re.compile(r"^(\w+)=")
+
+
 class SpaceRobotSlave(Fmi2Slave):
     """Base of our FMUs. Subclasses register variables with `add_parameter`, `add_input`,
     `add_output`, implement `_initialize` (validate parameters, build the pure model),
@@ -66,6 +134,12 @@ class SpaceRobotSlave(Fmi2Slave):
     # Attributes (besides registered variables) that make up the full FMU state.
     state_attributes: Sequence[str] = ()
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for name in FMI_ENTRY_POINTS:          # also the overrides a subclass defines
+            if name in cls.__dict__:
+                setattr(cls, name, _fmi_entry(cls.__dict__[name]))
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._units: Dict[str, str] = {}
@@ -75,6 +149,7 @@ class SpaceRobotSlave(Fmi2Slave):
         self._inputs: List[str] = []
         self._outputs_dirty = True
         self._preview_valid = False
+        self._preview_broken = False
         self._initialized = False
         self._failed = None
         self.time = 0.0
@@ -138,7 +213,16 @@ class SpaceRobotSlave(Fmi2Slave):
         parameters) it depends on at initialization; None means all parameters and its inputs."""
         self._output_deps[name] = list(depends_on)
         self._initial_deps[name] = None if initial_depends_on is None else list(initial_depends_on)
-        read = lambda g=getter: (self._refresh_outputs(), g())[1]
+        def read(g=getter, n=name):
+            self._refresh_outputs()
+            if not self._initialized and self._preview_broken:
+                return math.nan         # parameters invalid (warned once; rejected at exit init)
+            try:
+                return g()
+            except Exception as exc:    # an output is not computable now: say so, never Fatal
+                self.log(f"{self.instance_name}: output {n} not computable at t={self.time}: "
+                         f"{type(exc).__name__}: {exc}", Fmi2Status.error)
+                return math.nan
         return self._register(name, Fmi2Causality.output, unit, description,
                               variability=Fmi2Variability.continuous, initial=Fmi2Initial.calculated,
                               getter=read)
@@ -186,13 +270,40 @@ class SpaceRobotSlave(Fmi2Slave):
 
     def exit_initialization_mode(self):
         try:
+            self._check_parameters_finite()
             self._build()
             self._reset_state()
-        except Exception as exc:  # parameter errors name the parameter
-            self.log(f"{self.instance_name}: initialization rejected: {exc}", Fmi2Status.error)
-            raise
+        except Exception as exc:  # parameter errors name the FMU parameter
+            why = self._fmu_parameter_message(str(exc))
+            if not isinstance(exc, ValueError):
+                why = f"{type(exc).__name__}: {why}"
+            self._failed = f"initialization rejected: {why}"
+            self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
+            raise InitializationRejected(f"{self.instance_name}: {self._failed}") from None
         self._initialized = True
+        self._failed = None
         self._outputs_dirty = True
+
+    # FMU parameter names of the pure models' indexed fields: {field: [name of index 0, ...]}
+    def _field_aliases(self) -> Dict[str, Sequence[str]]:
+        return {}
+
+    def _check_parameters_finite(self):
+        for name in self._parameters:
+            v = getattr(self, name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise InitializationRejected(f"{name}={v!r}: must be finite")
+
+    def _fmu_parameter_message(self, message: str) -> str:
+        """'lengths[0]=-1.0: must be > 0' -> 'l1=-1.0: must be > 0' (the FMU's parameter)."""
+        aliases = self._field_aliases()
+        m = _INDEXED_FIELD.match(message)
+        if m and m.group(1) in aliases and int(m.group(2)) < len(aliases[m.group(1)]):
+            return f"{aliases[m.group(1)][int(m.group(2))]}={message[m.end():]}"
+        m = _PLAIN_FIELD.match(message)
+        if m and m.group(1) in aliases and len(aliases[m.group(1)]) == 1:
+            return f"{aliases[m.group(1)][0]}={message[m.end():]}"
+        return message
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._failed is not None:
@@ -214,9 +325,13 @@ class SpaceRobotSlave(Fmi2Slave):
         self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
         return False
 
+    def _input_summary(self, limit: int = 6) -> str:
+        items = [f"{n}={self.u[i]:.3g}" for i, n in enumerate(self._inputs)]
+        return ", ".join(items[:limit]) + (", ..." if len(items) > limit else "")
+
     def _check_inputs(self, t: float):
         if self._inputs and not np.isfinite(self.u).all():
-            bad = [f"{n}={self.u[i]!r}" for i, n in enumerate(self._inputs) if not np.isfinite(self.u[i])]
+            bad = [f"{n}={float(self.u[i])!r}" for i, n in enumerate(self._inputs) if not np.isfinite(self.u[i])]
             raise StepFailure(f"input {', '.join(bad)} at t={t}: inputs must be finite")
 
     def _vr(self, name: str) -> int:
@@ -228,21 +343,42 @@ class SpaceRobotSlave(Fmi2Slave):
         """Direct feedthrough, computed on read: after inputs are set, the outputs are those of
         these inputs. Before initialization ends (initial unknowns), from the current parameters."""
         if not self._initialized:
-            if not self._preview_valid:
+            if not self._preview_valid:     # once per parameter change (a master may iterate)
+                self._preview_valid, self._preview_broken = True, False
                 try:
                     self._build()
                     self._reset_state()
                 except Exception as exc:    # reported again, as an error, when initialization ends
-                    self.log(f"{self.instance_name}: outputs not computable yet: {exc}", Fmi2Status.warning)
-                    return
-                self._preview_valid = True
+                    self._preview_broken = True
+                    self.log(f"{self.instance_name}: outputs not computable yet: "
+                             f"{self._fmu_parameter_message(str(exc))}", Fmi2Status.warning)
                 self._outputs_dirty = True
-            if self._outputs_dirty:
-                self._compute_outputs()
+            if self._outputs_dirty and not self._preview_broken:
                 self._outputs_dirty = False
+                if self._inputs and not np.isfinite(self.u).all():
+                    return          # outputs keep their values; the first doStep reports the input
+                try:
+                    self._compute_outputs()
+                except Exception as exc:
+                    self.log(f"{self.instance_name}: outputs not computable yet: {exc}", Fmi2Status.warning)
         elif self._outputs_dirty and self._failed is None:
             try:
-                self._compute_outputs()
+                self._check_inputs(self.time)     # outputs keep their last value, never NaN
+                out = getattr(self, "out", None)
+                if out is None:
+                    self._compute_outputs()
+                else:
+                    last = out.copy()
+                    self._compute_outputs()
+                    if not np.isfinite(out).all():
+                        bad = int(np.argmax(~np.isfinite(out)))
+                        value = out[bad]
+                        out[:] = last
+                        raise StepFailure(f"output {list(self._output_deps)[bad]}={float(value)!r} at t={self.time}: not "
+                                          f"finite (inputs {self._input_summary()}); outputs kept at their last values")
+            except StepFailure as exc:
+                self._failed = str(exc)
+                self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
             except Exception as exc:   # keep the host alive: logged, and the next doStep fails
                 self._failed = f"computing outputs at t={self.time}: {type(exc).__name__}: {exc}"
                 self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
@@ -274,6 +410,9 @@ class SpaceRobotSlave(Fmi2Slave):
         return copy.deepcopy(state)
 
     def _set_fmu_state(self, state):
+        if isinstance(state, _InvalidState):
+            self.log(f"{self.instance_name}: fmi2SetFMUstate: {state.reason}", Fmi2Status.error)
+            raise ValueError(state.reason)
         for name, value in copy.deepcopy(state).items():
             setattr(self, name, value)
         if self._initialized:
@@ -287,4 +426,17 @@ class SpaceRobotSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
-        return pickle.loads(state)
+        try:
+            value = pickle.loads(state)
+        except Exception as exc:
+            return _InvalidState(f"not a serialized FMU state of this FMU ({type(exc).__name__}: {exc})")
+        if not isinstance(value, dict):
+            return _InvalidState(f"not a serialized FMU state of this FMU (a {type(value).__name__})")
+        return value
+
+
+# The entry points SpaceRobotSlave defines or inherits from Fmi2Slave (get_real, set_real, ...);
+# subclasses' own overrides are wrapped by __init_subclass__.
+for _name in FMI_ENTRY_POINTS:
+    setattr(SpaceRobotSlave, _name, _fmi_entry(getattr(SpaceRobotSlave, _name)))
+del _name

@@ -42,6 +42,9 @@ class DeadZoneActuator(SpaceRobotSlave):
             self.add_output(f"tau{i}", "N.m", f"Torque applied to q{i}", getter=lambda i=i: self.out[i],
                             depends_on=deps)
 
+    def _field_aliases(self):
+        return {f: [f"{f}{j}" for j in range(1, self.N_Q)] for f in ("b_l", "b_r", "m_l", "m_r")}
+
     def _build(self):
         n1 = self.N_Q
         if self.arrangement not in range(len(ARRANGEMENTS)):

@@ -97,6 +97,13 @@ class SpaceRobotPlant(SpaceRobotSlave):
                                hub_mass=get("hub_mass{}"), hub_inertia=get("hub_inertia{}"),
                                modal_damping=tuple(getattr(self, f"zeta_{s}") for s in self._flex_names))
 
+    def _field_aliases(self):
+        n = len(self.MODES)
+        per_link = lambda prefix: [f"{prefix}{i}" for i in range(1, n + 1)]
+        return {"lengths": per_link("l"), "rho": per_link("rho"), "EI": per_link("EI"),
+                "hub_mass": per_link("hub_mass"), "hub_inertia": per_link("hub_inertia"),
+                "modal_damping": [f"zeta_{s}" for s in self._flex_names]}
+
     def _build(self):
         params = self._parameters_object()
         if not (0.0 < self.substep_fraction <= 1.0):
@@ -121,13 +128,20 @@ class SpaceRobotPlant(SpaceRobotSlave):
         self.y = np.array([getattr(self, n) for n in self._init_names], dtype=float)
 
     def _step(self, t, h):
-        with np.errstate(all="ignore"):     # a diverging step is reported below, not warned about
-            y = self.integrator.step(self.y, self.u, h)
+        try:
+            with np.errstate(all="ignore"):     # a diverging step is reported below, not warned about
+                y = self.integrator.step(self.y, self.u, h)
+        except (np.linalg.LinAlgError, ArithmeticError, ValueError) as exc:
+            # the state blew up within the step (e.g. the mass matrix lost definiteness)
+            why = str(exc).split(" at x=")[0].splitlines()[0] if str(exc) else type(exc).__name__
+            raise StepFailure(f"plant state diverged between t={t} and t={t + h} ({why}) under the torques "
+                              f"{self._input_summary()} (communication step {h} too large for the closed "
+                              f"loop, or torques beyond any actuator?)") from None
         if not np.all(np.abs(y) < DIVERGENCE_LIMIT):
             bad = int(np.argmax(~(np.abs(y) < DIVERGENCE_LIMIT)))
             names = self.layout.names()
             name = names[bad] if bad < len(names) else "d" + names[bad - len(names)]
-            raise StepFailure(f"plant state diverged: {name}={y[bad]!r} at t={t + h} "
+            raise StepFailure(f"plant state diverged: {name}={float(y[bad])!r} at t={t + h} "
                               f"(communication step {h} too large for the closed loop?)")
         flex = np.abs(y[self.layout.n_q:self.layout.n])
         if np.any(flex > self._deflection_bound):

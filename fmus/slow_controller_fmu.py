@@ -13,9 +13,9 @@ import numpy as np
 
 from controllers import chosen_values as cv
 from controllers.dsc import SlowController as SlowControllerModel, SlowControllerParameters, nominal_plant_parameters
-from fmus.base import SpaceRobotSlave
+from fmus.base import SpaceRobotSlave, StepFailure
 from plant import table1
-from plant.parameters import PlantParameters
+from plant.parameters import ParameterError, PlantParameters
 
 
 class SlowController(SpaceRobotSlave):
@@ -58,8 +58,16 @@ class SlowController(SpaceRobotSlave):
             self.add_output(f"tau_c{i}", "N.m", f"Slow command for q{i} before the dead zone (Eq. 34)",
                             getter=lambda i=i: self.out[i], depends_on=deps)
 
+    def _field_aliases(self):
+        return {"fuzzy_widths": ["fuzzy_width"]}
+
     def _build(self):
         n1 = self.N_Q
+        if self.n_rules < 1:
+            raise ParameterError(f"n_rules={self.n_rules!r}: must be an integer >= 1 (Table 1: 5)")
+        for name in ("nominal_mass_factor", "nominal_inertia_factor"):
+            if not getattr(self, name) > 0:
+                raise ParameterError(f"{name}={getattr(self, name)!r}: must be > 0")
         true = PlantParameters.for_structure(table1.MODES if n1 == len(table1.Q_DESIRED) else (2,) * (n1 - 1))
         from dataclasses import replace
         nominal = replace(true, m0=true.m0 * self.nominal_mass_factor,
@@ -88,9 +96,25 @@ class SlowController(SpaceRobotSlave):
             self._started = True
 
     def _compute_outputs(self):
+        if not self._initialized:
+            # Initialization mode: tau_c is an initial unknown of the inputs *as they are now*.
+            # A master may iterate set/get here (libcosim does N rounds, starting from the
+            # inputs' start values, all zero); latching v2d(0) from the first inputs seen
+            # made the first step's torque wrong by kN m. The state is latched after
+            # initialization, from the inputs of the first communication point.
+            x = self.controller.initial_state(*self._signals())
+            self.out[:] = self.controller.output(x, *self._signals())
+            return
         self._start()
         self.out[:] = self.controller.output(self.x, *self._signals())
 
     def _step(self, t, h):
         self._start()
-        self.x = self.controller.update(self.x, *self._signals(), h)
+        x = self.controller.update(self.x, *self._signals(), h)
+        if not np.isfinite(x).all():        # the state stays at its last finite value
+            bad = int(np.argmax(~np.isfinite(x)))
+            n1, g = self.N_Q, self.controller.n_rules
+            what = "v2d" if bad < n1 else ("W_hat" if bad < n1 + g * n1 else "mu_hat")
+            raise StepFailure(f"controller state {what} (entry {bad}) = {float(x[bad])!r} at t={t + h}: not finite "
+                              f"(inputs {self._input_summary()})")
+        self.x = x

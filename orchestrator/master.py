@@ -49,6 +49,11 @@ class CoSimulationError(RuntimeError):
         self.results = results
 
 
+class ConfigurationError(CoSimulationError, ValueError):
+    """A run refused before it starts (bad step, stop time, algorithm, decimation): a ValueError
+    as before, and a CoSimulationError, so that callers reporting those print one line."""
+
+
 @dataclass
 class Results:
     """Recorded trajectories: `time` (n,), `values` (n, m) for the `names` (instance.variable)."""
@@ -214,16 +219,16 @@ class CoSimulation:
                  algorithm: str = "gauss-seidel", record: Optional[Sequence[str]] = None,
                  decimation: int = 1, progress: bool = False, quiet: bool = False):
         if algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm={algorithm!r}: must be one of {ALGORITHMS}")
+            raise ConfigurationError(f"algorithm={algorithm!r}: must be one of {ALGORITHMS}")
         if not (step > 0 and math.isfinite(step)):
-            raise ValueError(f"step={step!r}: must be > 0")
+            raise ConfigurationError(f"step={step!r}: must be > 0")
         n = (stop_time - start_time) / step
         self.n_steps = int(round(n))
         if self.n_steps < 1 or abs(n - self.n_steps) > 1e-9 * max(1.0, n):
-            raise ValueError(f"step {step!r} does not divide the time span [{start_time}, {stop_time}] "
+            raise ConfigurationError(f"step {step!r} does not divide the time span [{start_time}, {stop_time}] "
                              f"({n:.6g} steps): choose a step that does")
         if int(decimation) < 1:
-            raise ValueError(f"decimation={decimation!r}: must be >= 1")
+            raise ConfigurationError(f"decimation={decimation!r}: must be >= 1")
         self.spec, self.step, self.start_time, self.stop_time = spec, float(step), float(start_time), float(stop_time)
         self.algorithm, self.record, self.decimation = algorithm, record, int(decimation)
         self.progress, self.quiet = progress, quiet
@@ -285,6 +290,8 @@ class CoSimulation:
                 try:
                     instances[n].slave.exitInitializationMode()
                 except Exception as exc:
+                    # pythonfmu refuses invalid parameters with fmi2Fatal: then only fmi2FreeInstance
+                    instances[n].fatal = getattr(exc, "status", None) == 4
                     raise CoSimulationError(f"{n}: initialization failed: {logger.last_error(n) or exc}") from None
 
             # --- the loop

@@ -1,0 +1,490 @@
+"""Bad input gets a clear error, never a crash of the host (issue 5).
+
+Per FMU: non-finite inputs and step sizes give fmi2Discard from doStep with an error log that
+names the variable and the time, and direct-feedthrough outputs never turn NaN; invalid
+parameters are refused when initialization ends, naming the FMU parameter; a diverging
+state is an error, not NaN. For the master and the CLI: each misconfiguration or failure is a
+one-line error naming the culprit, with the partial results kept.
+
+pythonfmu 0.7 can refuse a parameter only with fmi2Fatal, and its exception handler used to
+leave the host's heap corrupted (fmus/base.py, `_give_handler_references`): every Fatal case
+runs in a child process that also frees, garbage-collects and counts the live slave objects,
+so a crash or a leak fails the test instead of killing the test session.
+"""
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import calloc, free
+
+from orchestrator import scenarios
+from orchestrator.master import CoSimulation, CoSimulationError
+from orchestrator.system import Connection, SystemSpec, read_ssp
+from plant import table1
+
+REPO = Path(__file__).resolve().parent.parent
+H = 1e-3
+DISCARD, FATAL = 2, 4
+
+
+class LoggedFmu:
+    """An FMU instance whose log messages (status, text) are kept; debug logging on for the
+    status categories, as our master does (pythonfmu forwards nothing otherwise)."""
+
+    def __init__(self, path, name="inst"):
+        self.md = read_model_description(str(path))
+        self.unzip = extract(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.type = {v.name: v.type for v in self.md.modelVariables}
+        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
+        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
+        self.messages = []
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(self._log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._cb = cb
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.slave.instantiate(callbacks=cb, loggingOn=True)
+        self.slave.setDebugLogging(True, [c.name for c in self.md.logCategories if c.name.startswith("logStatus")])
+
+    def _log(self, env, instance, status, category, message):
+        self.messages.append((status, message.decode(errors="replace") if message else ""))
+
+    def errors(self):
+        return [m for s, m in self.messages if s >= 3]
+
+    def initialize(self, parameters=None):
+        self.slave.setupExperiment(startTime=0.0)
+        self.slave.enterInitializationMode()
+        for name, value in (parameters or {}).items():
+            {"Integer": self.slave.setInteger, "Boolean": self.slave.setBoolean}.get(
+                self.type[name], self.slave.setReal)([self.vr[name]], [value])
+        self.slave.exitInitializationMode()
+
+    def set(self, names, values):
+        self.slave.setReal([self.vr[n] for n in names], [float(v) for v in values])
+
+    def get(self, names=None):
+        return np.array(self.slave.getReal([self.vr[n] for n in (names or self.outputs)]))
+
+    def free(self):
+        try:
+            self.slave.terminate()
+        finally:
+            self.slave.freeInstance()
+            shutil.rmtree(self.unzip, ignore_errors=True)
+
+
+# valid, non-trivial inputs per FMU (names in the FMU's input order)
+def valid_inputs(name):
+    q, dq = list(table1.Q_INITIAL), [0.1, -0.2, 0.3]
+    return {
+        "SpaceRobotPlant": [1.0, -2.0, 0.5],
+        "SlowController": q + dq + list(table1.Q_DESIRED) + [0.0, 0.0, 0.0],
+        "FastController": q + [0.01, 0.0, -0.01, 0.0, 0.001] + dq + [0.1, 0, 0, 0, 0] + [5.0, -5.0, 2.0],
+        "DeadZoneActuator": [1.0, 8.0, -9.0, 0.5, 0.5, -0.5],
+    }[name]
+
+
+WITH_INPUTS = ["SpaceRobotPlant", "SlowController", "FastController", "DeadZoneActuator"]
+ALL_FMUS = WITH_INPUTS + ["Reference"]
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf], ids=["nan", "inf", "-inf"])
+@pytest.mark.parametrize("name", WITH_INPUTS)
+def test_non_finite_input_is_discarded_naming_variable_and_time(fmu_dir, name, bad):
+    """A non-finite input: outputs keep their last (finite) values, doStep returns Discard with
+    an error naming the input and the time, every later doStep too; the instance can still be
+    terminated and freed. (Caught when used, not at fmi2SetReal: an exception there would be
+    fmi2Fatal, and a host may legally overwrite the value before the next doStep.)"""
+    f = LoggedFmu(fmu_dir / f"{name}.fmu")
+    try:
+        f.initialize()
+        f.set(f.inputs, valid_inputs(name))
+        f.slave.doStep(0.0, H)
+        good = f.get()
+        victim = f.inputs[1]
+        f.set([victim], [bad])
+        after = f.get()                                   # direct feedthrough: computed on read
+        assert np.all(np.isfinite(after)) and (name == "SpaceRobotPlant" or np.array_equal(after, good))
+        with pytest.raises(FMICallException) as info:
+            f.slave.doStep(H, H)
+        assert info.value.status == DISCARD
+        text = " ".join(f.errors())
+        assert f"{victim}={bad!r}" in text and "t=0.001" in text, f.errors()
+        with pytest.raises(FMICallException):
+            f.slave.doStep(2 * H, H)                      # refuses to go on
+        assert np.all(np.isfinite(f.get()))
+    finally:
+        f.free()
+
+
+@pytest.mark.parametrize("step", [np.nan, -1e-3, 0.0, np.inf], ids=["nan", "negative", "zero", "inf"])
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_bad_step_size_is_discarded(fmu_dir, name, step):
+    f = LoggedFmu(fmu_dir / f"{name}.fmu")
+    try:
+        f.initialize()
+        if f.inputs:
+            f.set(f.inputs, valid_inputs(name))
+        with pytest.raises(FMICallException) as info:
+            f.slave.doStep(0.0, step)
+        assert info.value.status == DISCARD
+        assert any("communication step size" in m and "t=0.0" in m for m in f.errors()), f.errors()
+    finally:
+        f.free()
+
+
+@pytest.mark.parametrize("name,inputs,where", [
+    ("SlowController", "huge_q", "output tau_c0"),
+    ("FastController", "huge_all", "output tau_f0"),
+    ("DeadZoneActuator", "overflow", "output tau0"),
+])
+def test_outputs_that_overflow_are_an_error_not_nan(fmu_dir, name, inputs, where):
+    """Finite inputs far beyond any physical value overflow inside a controller: the output is
+    refused (error naming it, with the time and the inputs), the last finite values are kept,
+    and the next doStep is a Discard."""
+    values = np.array(valid_inputs(name), float)
+    if inputs == "huge_q":
+        values[0] = 1e200
+    elif inputs == "huge_all":
+        values[:] = 1e200
+    else:
+        values[:] = 1e308
+    f = LoggedFmu(fmu_dir / f"{name}.fmu")
+    try:
+        f.initialize()
+        f.set(f.inputs, valid_inputs(name))
+        good = f.get()
+        f.set(f.inputs, values)
+        got = f.get()
+        assert np.array_equal(got, good), got
+        assert any(where in m and "not finite" in m and "t=0.0" in m for m in f.errors()), f.errors()
+        with pytest.raises(FMICallException) as info:
+            f.slave.doStep(0.0, H)
+        assert info.value.status == DISCARD
+    finally:
+        f.free()
+
+
+def test_slow_controller_state_never_becomes_nan(fmu_dir):
+    """The DSC state (v2d, W_hat, mu_hat): inputs that overflow it are refused (at the output
+    read or at the update, whichever meets them first) and the state saved afterwards is still
+    the last finite one."""
+    import pickle
+    f = LoggedFmu(fmu_dir / "SlowController.fmu")
+    try:
+        f.initialize()
+        f.set(f.inputs, valid_inputs("SlowController"))
+        f.get()
+        f.slave.doStep(0.0, H)
+        before = pickle.loads(f.slave.serializeFMUstate(f.slave.getFMUstate()))["x"]
+        big = np.array(valid_inputs("SlowController"), float)
+        big[3] = 1e300                                   # dq0: v2~ and s2 overflow
+        f.set(f.inputs, big)
+        with pytest.raises(FMICallException):
+            f.slave.doStep(H, H)
+        assert any(("state" in m or "output" in m) and "not finite" in m for m in f.errors()), f.errors()
+        after = pickle.loads(f.slave.serializeFMUstate(f.slave.getFMUstate()))["x"]
+    finally:
+        f.free()
+    assert np.all(np.isfinite(before)) and np.array_equal(before, after)
+
+
+@pytest.mark.parametrize("torque,pattern", [
+    (2e3, r"(xi\d_\d|chi)=\S+ m at t=\S+: beyond the small-deflection bound"),
+    (1e9, r"plant state diverged between t=0.0 and t=0.001 \(mass matrix not positive definite.* "
+          r"under the torques tau0=0, tau1=0, tau2=1e\+09"),
+])
+def test_plant_divergence_is_an_error_not_nan(fmu_dir, torque, pattern):
+    """A torque far beyond the actuators drives the plant out of its model's validity, over a
+    few steps (the deflection bound names the coordinate and the time) or within one step (the
+    integrator fails: named with the interval and the torques): doStep is a Discard with one
+    error line, and the outputs keep the last state, finite."""
+    f = LoggedFmu(fmu_dir / "SpaceRobotPlant.fmu")
+    try:
+        f.initialize()
+        f.set(["tau2"], [torque])
+        with pytest.raises(FMICallException) as info:
+            for k in range(500):
+                f.slave.doStep(k * H, H)
+        assert info.value.status == DISCARD
+        errors = f.errors()
+        assert re.search(pattern, errors[0]) and "\n" not in errors[0], errors
+        assert np.all(np.isfinite(f.get()))
+    finally:
+        f.free()
+
+
+# ---------------------------------------------------------------- invalid parameters
+INVALID = [
+    # (FMU, parameter, value, text the message must contain)
+    ("SpaceRobotPlant", "m0", 0.0, "m0=0.0: must be > 0"),
+    ("SpaceRobotPlant", "J0", -1.0, "J0=-1.0: must be > 0"),
+    ("SpaceRobotPlant", "l0", 0.0, "l0=0.0: must be > 0"),
+    ("SpaceRobotPlant", "l1", -1.0, "l1=-1.0: must be > 0"),
+    ("SpaceRobotPlant", "rho2", 0.0, "rho2=0.0: must be > 0"),
+    ("SpaceRobotPlant", "EI1", -50.0, "EI1=-50.0: must be > 0"),
+    ("SpaceRobotPlant", "k_chi", 0.0, "k_chi=0.0: must be > 0"),
+    ("SpaceRobotPlant", "hub_mass2", -1.0, "hub_mass2=-1.0: must be >= 0"),
+    ("SpaceRobotPlant", "zeta_chi", -0.1, "zeta_chi=-0.1: must be >= 0"),
+    ("SpaceRobotPlant", "m0", float("nan"), "m0=nan: must be finite"),
+    ("SpaceRobotPlant", "q1_start", float("inf"), "q1_start=inf: must be finite"),
+    ("SpaceRobotPlant", "substep_fraction", 0.0, "substep_fraction=0.0"),
+    ("DeadZoneActuator", "b_l1", 0.5, "b_l1=0.5: must be < 0"),
+    ("DeadZoneActuator", "b_l2", 0.0, "b_l2=0.0: must be < 0"),
+    ("DeadZoneActuator", "b_r1", 0.0, "b_r1=0.0: must be > 0"),
+    ("DeadZoneActuator", "b_r2", -1.0, "b_r2=-1.0: must be > 0"),
+    ("DeadZoneActuator", "m_l1", 0.0, "m_l1=0.0: must be > 0"),
+    ("DeadZoneActuator", "m_r2", -2.0, "m_r2=-2.0: must be > 0"),
+    ("DeadZoneActuator", "arrangement", 2, "arrangement=2"),
+    ("SlowController", "c1", 0.0, "c1=0.0: must be finite and > 0"),
+    ("SlowController", "c2", -1.0, "c2=-1.0: must be finite and > 0"),
+    ("SlowController", "eta2", 0.0, "eta2=0.0"),
+    ("SlowController", "beta1", -1.0, "beta1=-1.0"),
+    ("SlowController", "beta2", 0.0, "beta2=0.0"),
+    ("SlowController", "lambda1", 0.0, "lambda1=0.0"),
+    ("SlowController", "lambda2", -0.5, "lambda2=-0.5"),
+    ("SlowController", "n_rules", 0, "n_rules=0: must be an integer >= 1"),
+    ("SlowController", "n_rules", -3, "n_rules=-3: must be an integer >= 1"),
+    ("SlowController", "fuzzy_width", 0.0, "fuzzy_width=0.0"),
+    ("SlowController", "nominal_mass_factor", 0.0, "nominal_mass_factor=0.0: must be > 0"),
+    ("FastController", "Q", -1.0, "Q: must be positive semi-definite"),
+    ("FastController", "R", 0.0, "R: must be positive definite"),
+    ("FastController", "R", -1.0, "R: must be positive definite"),
+    ("FastController", "sample_period", 0.0, "sample_period=0.0"),
+    ("FastController", "reschedule_interval", -1.0, "reschedule_interval=-1.0"),
+    ("FastController", "design", 5, "design=5"),
+    ("FastController", "q_design1", float("nan"), "q_design1=nan: must be finite"),
+    ("Reference", "duration", 0.0, "duration=0.0: must be finite and > 0"),
+    ("Reference", "profile", 7, "profile=7"),
+    ("Reference", "q_desired1", float("nan"), "q_desired1=nan: must be finite"),
+]
+
+_FATAL_CHILD = textwrap.dedent(r"""
+    import gc, json, math, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                           fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
+    from fmpy import calloc, free
+    fmu_dir, cases = sys.argv[1], json.loads(sys.argv[2])
+    messages = []
+    def log(env, inst, status, cat, msg):
+        messages.append((status, msg.decode() if msg else ""))
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(log)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    def live(model):
+        gc.collect()
+        return sum(1 for o in gc.get_objects() if type(o).__name__ == model and hasattr(o, "log_queue"))
+    out = []
+    for model, param, value in cases:
+        path = f"{fmu_dir}/{model}.fmu"
+        md = read_model_description(path)
+        var = {v.name: v for v in md.modelVariables}[param]
+        unzip = extract(path)
+        s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=model)
+        s.instantiate(callbacks=cb, loggingOn=True)
+        s.setDebugLogging(True, ["logStatusWarning", "logStatusError", "logStatusFatal"])
+        del messages[:]
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        {"Integer": s.setInteger, "Boolean": s.setBoolean}.get(var.type, s.setReal)([var.valueReference], [value])
+        outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+        s.getReal(outputs)            # initial unknowns with the bad parameter: a host may ask
+        status = 0
+        try:
+            s.exitInitializationMode()
+        except FMICallException as exc:
+            status = exc.status
+        alive = live(model)
+        if "terminate" in sys.argv:   # not allowed after Fatal, but must not crash
+            try:
+                s.terminate()
+            except FMICallException:
+                pass
+        s.freeInstance()
+        out.append({"status": status, "errors": [m for st, m in messages if st >= 3],
+                    "alive_before_free": alive, "alive_after_free": live(model)})
+    gc.collect()
+    print(json.dumps(out))
+""")
+
+
+def _run_fatal_cases(fmu_dir, cases, *extra):
+    res = subprocess.run([sys.executable, "-c", _FATAL_CHILD, str(fmu_dir), json.dumps(cases), *extra],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, f"host crashed (rc {res.returncode}):\n{res.stderr[-3000:]}"
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def test_invalid_parameters_are_refused_naming_the_parameter(fmu_dir):
+    """Every invalid parameter of the table: fmi2ExitInitializationMode returns fmi2Fatal (the
+    only refusal pythonfmu offers from Python) with one error line naming the FMU parameter
+    and its value; the host survives freeing them all in one process (it crashed at the second
+    such instance before the fix), and no slave object leaks."""
+    results = _run_fatal_cases(fmu_dir, [list(c[:3]) for c in INVALID])
+    for (model, param, value, text), r in zip(INVALID, results):
+        assert r["status"] == FATAL, (model, param, r)
+        assert any(text in m for m in r["errors"]), (model, param, r["errors"])
+        assert all("\n" not in m for m in r["errors"]), r["errors"]
+        assert r["alive_before_free"] == 1 and r["alive_after_free"] == 0, (model, param, r)
+
+
+def test_terminate_after_fatal_does_not_crash(fmu_dir):
+    """fmi2Terminate after fmi2Fatal is outside the FMI rules, but hosts do it (fmpy's
+    simulate_fmu in its finally block, libcosim on destruction): it must not crash either."""
+    cases = [["SpaceRobotPlant", "l1", -1.0], ["FastController", "R", 0.0], ["SpaceRobotPlant", "m0", 0.0]]
+    results = _run_fatal_cases(fmu_dir, cases, "terminate")
+    assert all(r["status"] == FATAL and r["alive_after_free"] == 0 for r in results), results
+
+
+# ---------------------------------------------------------------- the master and the CLI
+@pytest.fixture(scope="module")
+def ssp_dir(fmu_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ssp_robust")
+    scenarios.build_ssps(fmu_dir, out)
+    return out
+
+
+def _one_line(exc):
+    text = str(exc)
+    assert "\n" not in text, text
+    return text
+
+
+@pytest.mark.parametrize("override,culprit", [
+    ("plant.l1=-1", "plant: initialization failed: .*l1=-1.0: must be > 0"),
+    ("actuator.b_r2=0", "actuator: initialization failed: .*b_r2=0.0: must be > 0"),
+    ("fast_controller.R=0", "fast_controller: initialization failed: .*R: must be positive definite"),
+    ("slow_controller.n_rules=0", "slow_controller: initialization failed: .*n_rules=0"),
+])
+def test_master_reports_invalid_parameter_in_one_line(ssp_dir, override, culprit):
+    """Through the master (in this process: it must survive the Fatal and the clean-up)."""
+    spec = scenarios.load("practical_wAFA", ssp_dir).override([override])
+    with pytest.raises(CoSimulationError) as info:
+        CoSimulation(spec, 1e-3, 0.002, quiet=True).run()
+    assert re.search(culprit, _one_line(info.value)), str(info.value)
+
+
+def _ssp_with(ssp_dir, tmp_path, edit, name="edited"):
+    """A copy of practical_wAFA.ssp whose SystemStructure.ssd went through edit(text)."""
+    src = ssp_dir / "practical_wAFA.ssp"
+    dst = tmp_path / f"{name}.ssp"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "SystemStructure.ssd":
+                data = edit(data.decode()).encode()
+            zout.writestr(item, data)
+    return dst
+
+
+def test_unknown_variable_in_ssp_connection_is_named(ssp_dir, tmp_path):
+    path = _ssp_with(ssp_dir, tmp_path, lambda t: t.replace(
+        'startElement="plant" startConnector="q0" endElement="slow_controller" endConnector="q0"',
+        'startElement="plant" startConnector="q0" endElement="slow_controller" endConnector="q7"'))
+    with pytest.raises(CoSimulationError) as info:
+        CoSimulation(read_ssp(path), 1e-3, 0.002, quiet=True).run()
+    assert "slow_controller has no variable 'q7'" in _one_line(info.value)
+
+
+def test_unknown_parameter_in_ssp_binding_is_named(ssp_dir, tmp_path):
+    path = _ssp_with(ssp_dir, tmp_path, lambda t: t.replace(
+        '<ssv:Parameter name="hub_inertia1">', '<ssv:Parameter name="hub_inertia9">'))
+    with pytest.raises(CoSimulationError) as info:
+        CoSimulation(read_ssp(path), 1e-3, 0.002, quiet=True).run()
+    assert "plant.hub_inertia9: no such variable" in _one_line(info.value)
+
+
+def test_missing_fmu_in_ssp_is_named(ssp_dir, tmp_path):
+    path = _ssp_with(ssp_dir, tmp_path, lambda t: t.replace("resources/Reference.fmu", "resources/Nowhere.fmu"))
+    with pytest.raises(ValueError, match="component reference: resources/Nowhere.fmu is not in"):
+        read_ssp(path)
+
+
+def test_causality_mismatch_is_named(fmu_dir):
+    """Output to output, and input as the start of a connection."""
+    a, p = fmu_dir / "DeadZoneActuator.fmu", fmu_dir / "SpaceRobotPlant.fmu"
+    for conn, text in [(Connection("p", "q0", "a", "tau0"), "a.tau0 is output, the end must be input"),
+                       (Connection("a", "tau_c0", "p", "tau0"), "a.tau_c0 is input, the start must be output")]:
+        spec = SystemSpec("bad", {"a": a, "p": p}, [conn])
+        with pytest.raises(CoSimulationError) as info:
+            CoSimulation(spec, 1e-3, 0.002, quiet=True).run()
+        assert text in _one_line(info.value)
+
+
+def test_parameter_binding_to_a_non_parameter_is_named(fmu_dir):
+    spec = SystemSpec("bad", {"p": fmu_dir / "SpaceRobotPlant.fmu"}, [], {"p": {"q0": 1.0}})
+    with pytest.raises(CoSimulationError) as info:
+        CoSimulation(spec, 1e-3, 0.002, quiet=True).run()
+    assert "parameter p.q0: causality is output, not parameter" in _one_line(info.value)
+
+
+def test_master_refusals_before_the_run_are_one_line(ssp_dir):
+    """Bad step/stop time/algorithm/decimation: ValueError (as before) that is also a
+    CoSimulationError, so that the CLI reports them in one line."""
+    spec = scenarios.load("practical_wAFA", ssp_dir)
+    for kwargs, text in [(dict(step=3e-4, stop_time=1e-3), "does not divide"), (dict(step=0.0, stop_time=1.0), "step=0.0"),
+                         (dict(step=1e-3, stop_time=1.0, algorithm="newton"), "algorithm='newton'"),
+                         (dict(step=1e-3, stop_time=1.0, decimation=0), "decimation=0")]:
+        with pytest.raises(ValueError) as info:
+            CoSimulation(spec, **kwargs)
+        assert isinstance(info.value, CoSimulationError) and text in _one_line(info.value)
+
+
+def _cli(tmp_path, fmu_dir, ssp_dir, *args):
+    build = tmp_path / "build"
+    if not build.exists():
+        shutil.copytree(fmu_dir, build / "fmus")
+        (build / "ssp").mkdir()
+        for ssp in ssp_dir.glob("*.ssp"):
+            shutil.copy(ssp, build / "ssp")
+    cmd = [sys.executable, "-m", "orchestrator.cli", "--build-dir", str(build), "run", *args,
+           "--out", str(tmp_path / "out"), "--quiet", "--no-build"]
+    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+
+
+def test_cli_failure_mid_run_is_one_line_with_partial_csv(tmp_path, fmu_dir, ssp_dir):
+    """The paper's loop at 1 ms diverges within milliseconds: exit status non-zero, the last
+    stderr line is one 'error:' line naming the instance, the time and the coordinate, and the
+    CSV and metadata up to the failure are written."""
+    res = _cli(tmp_path, fmu_dir, ssp_dir, "paper_wAFA", "--step", "1e-3", "--stop-time", "0.05")
+    assert res.returncode == 1, res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert re.match(r"error: plant: fmi2DoStep returned Discard at t=\S+: .*(xi\d_\d|chi|q\d)", last), res.stderr
+    rows = (tmp_path / "out" / "paper_wAFA.csv").read_text().splitlines()
+    assert rows[0].startswith("time,") and 1 < len(rows) - 1 < 51
+    meta = json.loads((tmp_path / "out" / "paper_wAFA.json").read_text())
+    assert meta["error"] and "fmi2DoStep returned Discard" in meta["error"]
+
+
+@pytest.mark.parametrize("args,text", [
+    (["practical_wAFA", "--stop-time", "0.01", "--set", "plant.l1=-1"], "error: plant: initialization failed: .*l1=-1.0"),
+    (["practical_wAFA", "--step", "3e-4", "--stop-time", "0.001"], "error: step 0.0003 does not divide"),
+    (["practical_wAFA", "--stop-time", "0.01", "--set", "plant.nosuch=1"], "error: .*plant.nosuch: no such variable"),
+])
+def test_cli_refusals_are_one_line_and_do_not_crash(tmp_path, fmu_dir, ssp_dir, args, text):
+    """rc 1 (not a signal: the bad-parameter case segfaulted at exit before the fix)."""
+    res = _cli(tmp_path, fmu_dir, ssp_dir, *args)
+    assert res.returncode == 1, (res.returncode, res.stderr)
+    last = res.stderr.strip().splitlines()[-1]
+    assert re.match(text, last), res.stderr
+    assert "Traceback" not in res.stderr
