@@ -13,8 +13,10 @@
   then keep their last value instead of becoming NaN), never at fmi2SetReal;
 - output getters that never raise.
 
-pythonfmu turns any Python exception into fmi2Fatal; for a bad parameter at
-`fmi2ExitInitializationMode` there is no other way to refuse, so that one raises after logging.
+pythonfmu turns any Python exception into fmi2Fatal, the only refusal it offers from Python.
+A bad parameter at `fmi2ExitInitializationMode` is therefore refused by an error log naming it
+(the call itself returns fmi2OK: libcosim aborts the host process on any failure of that call),
+and every later doStep returns fmi2Discard with the same message (docs/robustness.md).
 pythonfmu 0.7's exception handler also releases the C++ side's references to the instance, its
 class and its log queue, which fmi2FreeInstance then releases again: every Fatal corrupted the
 host's heap (a segfault at the next garbage collection or the second Fatal in a process).
@@ -65,10 +67,6 @@ UNIT_DEFINITIONS: Dict[str, Dict[str, int]] = {
 
 class StepFailure(Exception):
     """A failure inside doStep that the FMU reports as fmi2Discard with an error log."""
-
-
-class InitializationRejected(ValueError):
-    """Invalid parameters at fmi2ExitInitializationMode (reported as fmi2Fatal by pythonfmu)."""
 
 
 class _InvalidState:
@@ -216,7 +214,12 @@ class SpaceRobotSlave(Fmi2Slave):
         def read(g=getter, n=name):
             self._refresh_outputs()
             if not self._initialized and self._preview_broken:
-                return math.nan         # parameters invalid (warned once; rejected at exit init)
+                # parameters invalid (warned once, rejected at exit init): the start value
+                # where there is one, NaN only for the outputs that need the model (energy)
+                try:
+                    return g()
+                except Exception:
+                    return math.nan
             try:
                 return g()
             except Exception as exc:    # an output is not computable now: say so, never Fatal
@@ -277,9 +280,13 @@ class SpaceRobotSlave(Fmi2Slave):
             why = self._fmu_parameter_message(str(exc))
             if not isinstance(exc, ValueError):
                 why = f"{type(exc).__name__}: {why}"
+            # Refused by an error log, not by an exception: pythonfmu would turn it into
+            # fmi2Fatal, and libcosim does not survive any failure of this call (the exception
+            # leaves its thread pool: std::terminate). Every doStep then returns fmi2Discard
+            # with this message; outputs stay at their start values (no NaN into other FMUs).
             self._failed = f"initialization rejected: {why}"
             self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
-            raise InitializationRejected(f"{self.instance_name}: {self._failed}") from None
+            return
         self._initialized = True
         self._failed = None
         self._outputs_dirty = True
@@ -292,7 +299,7 @@ class SpaceRobotSlave(Fmi2Slave):
         for name in self._parameters:
             v = getattr(self, name)
             if isinstance(v, float) and not math.isfinite(v):
-                raise InitializationRejected(f"{name}={v!r}: must be finite")
+                raise ValueError(f"{name}={v!r}: must be finite")
 
     def _fmu_parameter_message(self, message: str) -> str:
         """'lengths[0]=-1.0: must be > 0' -> 'l1=-1.0: must be > 0' (the FMU's parameter)."""
@@ -307,7 +314,8 @@ class SpaceRobotSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._failed is not None:
-            self.log(f"{self.instance_name}: doStep after an earlier failure ({self._failed})", Fmi2Status.error)
+            what = "refused" if not self._initialized else "after an earlier failure"
+            self.log(f"{self.instance_name}: doStep {what} ({self._failed})", Fmi2Status.error)
             return False
         try:
             if not (step_size > 0.0 and math.isfinite(step_size)):
@@ -324,6 +332,10 @@ class SpaceRobotSlave(Fmi2Slave):
             self.log(traceback.format_exc(), Fmi2Status.error)
         self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
         return False
+
+    @property
+    def _feedthrough(self) -> bool:
+        return any(self._output_deps.values())
 
     def _input_summary(self, limit: int = 6) -> str:
         items = [f"{n}={self.u[i]:.3g}" for i, n in enumerate(self._inputs)]
@@ -352,6 +364,10 @@ class SpaceRobotSlave(Fmi2Slave):
                     self._preview_broken = True
                     self.log(f"{self.instance_name}: outputs not computable yet: "
                              f"{self._fmu_parameter_message(str(exc))}", Fmi2Status.warning)
+                    try:
+                        self._reset_state()     # states from their start values if these are valid
+                    except Exception:
+                        pass
                 self._outputs_dirty = True
             if self._outputs_dirty and not self._preview_broken:
                 self._outputs_dirty = False
@@ -363,7 +379,8 @@ class SpaceRobotSlave(Fmi2Slave):
                     self.log(f"{self.instance_name}: outputs not computable yet: {exc}", Fmi2Status.warning)
         elif self._outputs_dirty and self._failed is None:
             try:
-                self._check_inputs(self.time)     # outputs keep their last value, never NaN
+                if self._feedthrough:   # inputs used here (states, e.g. the plant's, use them in doStep only)
+                    self._check_inputs(self.time)     # outputs keep their last value, never NaN
                 out = getattr(self, "out", None)
                 if out is None:
                     self._compute_outputs()

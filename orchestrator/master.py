@@ -85,6 +85,7 @@ class _Logger:
 
     def __init__(self, quiet: bool = False):
         self.messages: Dict[str, deque] = {}
+        self.n_errors: Dict[str, int] = {}
         self.quiet = quiet
         self.callback = fmi2CallbackLoggerTYPE(self._log)
 
@@ -92,6 +93,8 @@ class _Logger:
         name = instance.decode(errors="replace") if instance else "?"
         text = message.decode(errors="replace") if message else ""
         self.messages.setdefault(name, deque(maxlen=20)).append((status, text))
+        if status >= 3:
+            self.n_errors[name] = self.n_errors.get(name, 0) + 1
         if status >= 1 and not self.quiet:
             print(f"[{STATUS.get(status, status)}] {name}: {text}", file=sys.stderr)
 
@@ -287,12 +290,15 @@ class CoSimulation:
                     else:
                         inst.slave.setBoolean([inst.vr(k)], [bool(v)])
             for n in order:
+                errors = logger.n_errors.get(n, 0)
                 try:
                     instances[n].slave.exitInitializationMode()
                 except Exception as exc:
-                    # pythonfmu refuses invalid parameters with fmi2Fatal: then only fmi2FreeInstance
-                    instances[n].fatal = getattr(exc, "status", None) == 4
+                    instances[n].fatal = getattr(exc, "status", None) == 4   # then only fmi2FreeInstance
                     raise CoSimulationError(f"{n}: initialization failed: {logger.last_error(n) or exc}") from None
+                if logger.n_errors.get(n, 0) > errors:
+                    # our FMUs refuse invalid parameters by an error log (pythonfmu could only say fmi2Fatal)
+                    raise CoSimulationError(f"{n}: initialization failed: {logger.last_error(n)}")
 
             # --- the loop
             h, gs = self.step, self.algorithm == "gauss-seidel"

@@ -8,3 +8,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet -e ".[test]"
+# Optional: libcosim (an external master) for tests/test_external_hosts.py, which skips without it.
+if ! .venv/bin/python -m pip install --quiet -e ".[test,external]"; then
+    echo "note: libcosimpy could not be installed here; the libcosim tests will be skipped" >&2
+fi

@@ -6,12 +6,14 @@ parameters are refused when initialization ends, naming the FMU parameter; a div
 state is an error, not NaN. For the master and the CLI: each misconfiguration or failure is a
 one-line error naming the culprit, with the partial results kept.
 
-pythonfmu 0.7 can refuse a parameter only with fmi2Fatal, and its exception handler used to
-leave the host's heap corrupted (fmus/base.py, `_give_handler_references`): every Fatal case
-runs in a child process that also frees, garbage-collects and counts the live slave objects,
-so a crash or a leak fails the test instead of killing the test session.
+pythonfmu 0.7 turns a Python exception into fmi2Fatal and its handler used to leave the host's
+heap corrupted (fmus/base.py, `_give_handler_references`); invalid parameters are therefore
+refused by an error log, and the cases that end in fmi2Fatal or free many refused instances run
+in a child process that also garbage-collects and counts the live slave objects, so a crash or
+a leak fails the test instead of killing the test session.
 """
 import json
+import math
 import os
 import re
 import shutil
@@ -149,6 +151,12 @@ def test_bad_step_size_is_discarded(fmu_dir, name, step):
         f.free()
 
 
+_OVERFLOW_WARNINGS = [pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning"),
+                      pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")]
+
+
+@_OVERFLOW_WARNINGS[0]
+@_OVERFLOW_WARNINGS[1]
 @pytest.mark.parametrize("name,inputs,where", [
     ("SlowController", "huge_q", "output tau_c0"),
     ("FastController", "huge_all", "output tau_f0"),
@@ -181,6 +189,8 @@ def test_outputs_that_overflow_are_an_error_not_nan(fmu_dir, name, inputs, where
         f.free()
 
 
+@_OVERFLOW_WARNINGS[0]
+@_OVERFLOW_WARNINGS[1]
 def test_slow_controller_state_never_becomes_nan(fmu_dir):
     """The DSC state (v2d, W_hat, mu_hat): inputs that overflow it are refused (at the output
     read or at the update, whichever meets them first) and the state saved afterwards is still
@@ -275,14 +285,14 @@ INVALID = [
     ("Reference", "q_desired1", float("nan"), "q_desired1=nan: must be finite"),
 ]
 
-_FATAL_CHILD = textwrap.dedent(r"""
+_CHILD = textwrap.dedent(r"""
     import gc, json, math, sys
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                            fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
     from fmpy import calloc, free
-    fmu_dir, cases = sys.argv[1], json.loads(sys.argv[2])
+    fmu_dir, mode, cases = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
     messages = []
     def log(env, inst, status, cat, msg):
         messages.append((status, msg.decode() if msg else ""))
@@ -293,11 +303,17 @@ _FATAL_CHILD = textwrap.dedent(r"""
     def live(model):
         gc.collect()
         return sum(1 for o in gc.get_objects() if type(o).__name__ == model and hasattr(o, "log_queue"))
+    def call(f, *args):
+        try:
+            f(*args)
+            return 0
+        except FMICallException as exc:
+            return exc.status
     out = []
     for model, param, value in cases:
         path = f"{fmu_dir}/{model}.fmu"
         md = read_model_description(path)
-        var = {v.name: v for v in md.modelVariables}[param]
+        var = {v.name: v for v in md.modelVariables}[param] if param else None
         unzip = extract(path)
         s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
                       instanceName=model)
@@ -306,54 +322,71 @@ _FATAL_CHILD = textwrap.dedent(r"""
         del messages[:]
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
-        {"Integer": s.setInteger, "Boolean": s.setBoolean}.get(var.type, s.setReal)([var.valueReference], [value])
-        outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
-        s.getReal(outputs)            # initial unknowns with the bad parameter: a host may ask
-        status = 0
-        try:
+        r = {}
+        if mode == "parameter":
+            {"Integer": s.setInteger, "Boolean": s.setBoolean}.get(var.type, s.setReal)([var.valueReference], [value])
+            outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+            r["initial_unknowns"] = s.getReal(outputs)     # a host may ask, with the bad parameter set
+            r["exit"] = call(s.exitInitializationMode)
+            r["outputs"] = s.getReal(outputs)
+            r["step"] = call(s.doStep, 0.0, 1e-3)
+            r["terminate"] = call(s.terminate)
+        else:                       # an exception inside an FMI call: fmi2Fatal, must stay harmless
             s.exitInitializationMode()
-        except FMICallException as exc:
-            status = exc.status
-        alive = live(model)
-        if "terminate" in sys.argv:   # not allowed after Fatal, but must not crash
-            try:
-                s.terminate()
-            except FMICallException:
-                pass
+            state = s.deSerializeFMUstate(b"not a pickled FMU state")
+            r["set_state"] = call(s.setFMUstate, state)
+            r["terminate_after_fatal"] = call(s.terminate)
+        r["alive_before_free"] = live(model)
         s.freeInstance()
-        out.append({"status": status, "errors": [m for st, m in messages if st >= 3],
-                    "alive_before_free": alive, "alive_after_free": live(model)})
+        r["alive_after_free"] = live(model)
+        r["errors"] = [m for st, m in messages if st >= 3]
+        out.append(r)
     gc.collect()
     print(json.dumps(out))
 """)
 
 
-def _run_fatal_cases(fmu_dir, cases, *extra):
-    res = subprocess.run([sys.executable, "-c", _FATAL_CHILD, str(fmu_dir), json.dumps(cases), *extra],
+def _run_child(fmu_dir, mode, cases):
+    res = subprocess.run([sys.executable, "-c", _CHILD, str(fmu_dir), mode, json.dumps(cases)],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, f"host crashed (rc {res.returncode}):\n{res.stderr[-3000:]}"
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def test_invalid_parameters_are_refused_naming_the_parameter(fmu_dir):
-    """Every invalid parameter of the table: fmi2ExitInitializationMode returns fmi2Fatal (the
-    only refusal pythonfmu offers from Python) with one error line naming the FMU parameter
-    and its value; the host survives freeing them all in one process (it crashed at the second
-    such instance before the fix), and no slave object leaks."""
-    results = _run_fatal_cases(fmu_dir, [list(c[:3]) for c in INVALID])
+    """Every invalid parameter of the table, all in one host process: outputs are finite (their
+    start values; NaN only for the outputs that need the model, the plant's energy and angular
+    momentum, and a non-finite `x_start` is the output x's own value); fmi2ExitInitializationMode logs one error line naming the FMU
+    parameter and its value and returns OK (pythonfmu could only say Fatal, which libcosim
+    cannot survive: see docs/robustness.md); the outputs stay finite; every doStep returns
+    Discard with the same reason; terminate and free work and no slave object leaks."""
+    results = _run_child(fmu_dir, "parameter", [list(c[:3]) for c in INVALID])
     for (model, param, value, text), r in zip(INVALID, results):
-        assert r["status"] == FATAL, (model, param, r)
-        assert any(text in m for m in r["errors"]), (model, param, r["errors"])
-        assert all("\n" not in m for m in r["errors"]), r["errors"]
-        assert r["alive_before_free"] == 1 and r["alive_after_free"] == 0, (model, param, r)
+        where = (model, param, r)
+        assert r["exit"] == 0 and r["step"] == DISCARD and r["terminate"] == 0, where
+        refusal = [m for m in r["errors"] if "initialization rejected" in m]
+        assert refusal and text in refusal[0] and all("\n" not in m for m in r["errors"]), where
+        assert any("doStep refused (initialization rejected" in m and text in m for m in r["errors"]), where
+        model_free = [v for v in r["outputs"] if not math.isnan(v)]
+        n_nan = len(r["outputs"]) - len(model_free)
+        assert n_nan in ((0, 2) if model == "SpaceRobotPlant" else (0,)), where
+        if not param.endswith("_start"):       # a bad start value is that output's own value
+            assert all(math.isfinite(v) for v in model_free), where
+        assert r["alive_before_free"] == 1 and r["alive_after_free"] == 0, where
 
 
-def test_terminate_after_fatal_does_not_crash(fmu_dir):
-    """fmi2Terminate after fmi2Fatal is outside the FMI rules, but hosts do it (fmpy's
-    simulate_fmu in its finally block, libcosim on destruction): it must not crash either."""
-    cases = [["SpaceRobotPlant", "l1", -1.0], ["FastController", "R", 0.0], ["SpaceRobotPlant", "m0", 0.0]]
-    results = _run_fatal_cases(fmu_dir, cases, "terminate")
-    assert all(r["status"] == FATAL and r["alive_after_free"] == 0 for r in results), results
+def test_a_python_exception_in_an_fmi_call_is_harmless(fmu_dir):
+    """The one remaining way to get fmi2Fatal from our FMUs is host misuse, e.g. setting an FMU
+    state from bytes that are not one: fmi2SetFMUstate returns Fatal with the reason logged,
+    and neither fmi2Terminate (outside the FMI rules after Fatal, but hosts do it: fmpy's
+    simulate_fmu in its finally, libcosim on destruction) nor fmi2FreeInstance crashes, three
+    times over in one process (pythonfmu 0.7 released its references twice: the second Fatal
+    in a process crashed it before fmus/base.py compensated), and nothing leaks."""
+    cases = [[n, None, None] for n in ("SpaceRobotPlant", "FastController", "SpaceRobotPlant")]
+    for r in _run_child(fmu_dir, "badstate", cases):
+        assert r["set_state"] == FATAL and r["terminate_after_fatal"] == 0, r
+        assert any("not a serialized FMU state" in m for m in r["errors"]), r
+        assert r["alive_before_free"] == 1 and r["alive_after_free"] == 0, r
 
 
 # ---------------------------------------------------------------- the master and the CLI
@@ -377,7 +410,7 @@ def _one_line(exc):
     ("slow_controller.n_rules=0", "slow_controller: initialization failed: .*n_rules=0"),
 ])
 def test_master_reports_invalid_parameter_in_one_line(ssp_dir, override, culprit):
-    """Through the master (in this process: it must survive the Fatal and the clean-up)."""
+    """Through the master: it stops at initialization (the FMU's error log), one line."""
     spec = scenarios.load("practical_wAFA", ssp_dir).override([override])
     with pytest.raises(CoSimulationError) as info:
         CoSimulation(spec, 1e-3, 0.002, quiet=True).run()
