@@ -219,6 +219,7 @@ def test_lqr_design_for_random_weights_is_finite(Q, R, q, design, Ts):
     assert _all_finite(ctrl.K)
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")     # nan * eye
 @given(field=st.sampled_from(["Q", "R"]), value=st.one_of(finite(-1e6, -1e-6), not_finite, st.just(0.0)))
 def test_lqr_invalid_weight_is_named(field, value):
     """Q must be positive semi-definite (so Q = 0 is valid), R positive definite."""
@@ -254,8 +255,9 @@ def test_reference_is_finite_and_ends_at_the_set_point(qd, q0, duration, t, prof
     ref = Reference(ReferenceParameters(q_desired=tuple(qd), q_start=tuple(q0), profile=profile, duration=duration))
     pos, vel, acc = ref.at(t)
     assert _all_finite(pos, vel, acc)
+    ulps = 4 * np.finfo(float).eps * (np.abs(q0) + np.abs(qd))     # q0 + (qd - q0) * 1 is qd to rounding
     if profile == "constant" or t >= duration:
-        assert np.array_equal(pos, qd) and np.all(vel == 0) and np.all(acc == 0)
+        assert np.all(np.abs(pos - qd) <= ulps) and np.all(vel == 0) and np.all(acc == 0)
     elif t <= 0:
         assert np.array_equal(pos, q0) and np.all(vel == 0)
     else:          # between the two ends of the quintic, component by component

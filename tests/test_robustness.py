@@ -131,6 +131,28 @@ def test_non_finite_input_is_discarded_naming_variable_and_time(fmu_dir, name, b
         with pytest.raises(FMICallException):
             f.slave.doStep(2 * H, H)                      # refuses to go on
         assert np.all(np.isfinite(f.get()))
+        f.slave.reset()                                   # fmi2Reset: usable again
+        f.initialize()
+        f.set(f.inputs, valid_inputs(name))
+        f.slave.doStep(0.0, H)
+        assert np.all(np.isfinite(f.get()))
+    finally:
+        f.free()
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_do_step_before_initialization_does_not_crash(fmu_dir, name):
+    """Host misuse: fmi2DoStep right after fmi2Instantiate. Whatever the model code meets
+    (here mostly a missing model object) is reported, never raised into pythonfmu."""
+    f = LoggedFmu(fmu_dir / f"{name}.fmu")
+    try:
+        try:
+            f.slave.doStep(0.0, H)
+            status = 0
+        except FMICallException as exc:
+            status = exc.status
+        assert status in (0, DISCARD), status
+        assert status == 0 or f.errors()
     finally:
         f.free()
 
@@ -462,6 +484,21 @@ def test_causality_mismatch_is_named(fmu_dir):
         with pytest.raises(CoSimulationError) as info:
             CoSimulation(spec, 1e-3, 0.002, quiet=True).run()
         assert text in _one_line(info.value)
+
+
+def test_input_connected_twice_is_named(fmu_dir):
+    a, p = fmu_dir / "DeadZoneActuator.fmu", fmu_dir / "SpaceRobotPlant.fmu"
+    spec = SystemSpec("bad", {"a": a, "p": p}, [Connection("a", "tau0", "p", "tau0"), Connection("a", "tau1", "p", "tau0")])
+    with pytest.raises(CoSimulationError) as info:
+        CoSimulation(spec, 1e-3, 0.002, quiet=True).run()
+    assert "input p.tau0 is connected twice" in _one_line(info.value)
+
+
+def test_recording_a_non_output_is_named(ssp_dir):
+    spec = scenarios.load("practical_wAFA", ssp_dir)
+    with pytest.raises(CoSimulationError) as info:
+        CoSimulation(spec, 1e-3, 0.002, record=["plant.tau0"], quiet=True).run()
+    assert "cannot record plant.tau0: not an output of the system" in _one_line(info.value)
 
 
 def test_parameter_binding_to_a_non_parameter_is_named(fmu_dir):
