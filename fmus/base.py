@@ -123,7 +123,7 @@ _PLAIN_FIELD = re.compile(r"^(\w+)=")
 
 class SpaceRobotSlave(Fmi2Slave):
     """Base of our FMUs. Subclasses register variables with `add_parameter`, `add_input`,
-    `add_output`, implement `_initialize` (validate parameters, build the pure model),
+    `add_output`, implement `_build` (validate parameters, build the pure model), `_reset_state`,
     `_step(t, h)` and optionally `_compute_outputs()` (direct feedthrough, on read)."""
 
     author = "space-robot-fmi"
@@ -150,6 +150,8 @@ class SpaceRobotSlave(Fmi2Slave):
         self._preview_broken = False
         self._initialized = False
         self._failed = None
+        self._nonfinite_inputs = set()
+        self._good_out = None           # [copy of self.out]: the last finite outputs (feedthrough FMUs)
         self.time = 0.0
 
     # ------------------------------------------------------------------ registration
@@ -199,6 +201,10 @@ class SpaceRobotSlave(Fmi2Slave):
         def set_and_mark(v, i=index):
             self.u[i] = v
             self._outputs_dirty = True
+            if v - v != 0.0:            # NaN or +-inf: noted here, refused where it is used
+                self._nonfinite_inputs.add(i)
+            elif self._nonfinite_inputs:
+                self._nonfinite_inputs.discard(i)
 
         return self._register(name, Fmi2Causality.input, unit, description, start=float(start),
                               variability=Fmi2Variability.continuous,
@@ -290,6 +296,9 @@ class SpaceRobotSlave(Fmi2Slave):
         self._initialized = True
         self._failed = None
         self._outputs_dirty = True
+        self._feedthrough = any(self._output_deps.values())
+        out = getattr(self, "out", None)
+        self._good_out = [out.copy()] if isinstance(out, np.ndarray) and self._feedthrough else None
 
     # FMU parameter names of the pure models' indexed fields: {field: [name of index 0, ...]}
     def _field_aliases(self) -> Dict[str, Sequence[str]]:
@@ -333,16 +342,12 @@ class SpaceRobotSlave(Fmi2Slave):
         self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
         return False
 
-    @property
-    def _feedthrough(self) -> bool:
-        return any(self._output_deps.values())
-
     def _input_summary(self, limit: int = 6) -> str:
         items = [f"{n}={self.u[i]:.3g}" for i, n in enumerate(self._inputs)]
         return ", ".join(items[:limit]) + (", ..." if len(items) > limit else "")
 
     def _check_inputs(self, t: float):
-        if self._inputs and not np.isfinite(self.u).all():
+        if self._nonfinite_inputs and not np.isfinite(self.u).all():
             bad = [f"{n}={float(self.u[i])!r}" for i, n in enumerate(self._inputs) if not np.isfinite(self.u[i])]
             raise StepFailure(f"input {', '.join(bad)} at t={t}: inputs must be finite")
 
@@ -371,7 +376,7 @@ class SpaceRobotSlave(Fmi2Slave):
                 self._outputs_dirty = True
             if self._outputs_dirty and not self._preview_broken:
                 self._outputs_dirty = False
-                if self._inputs and not np.isfinite(self.u).all():
+                if self._nonfinite_inputs:
                     return          # outputs keep their values; the first doStep reports the input
                 try:
                     self._compute_outputs()
@@ -381,18 +386,17 @@ class SpaceRobotSlave(Fmi2Slave):
             try:
                 if self._feedthrough:   # inputs used here (states, e.g. the plant's, use them in doStep only)
                     self._check_inputs(self.time)     # outputs keep their last value, never NaN
-                out = getattr(self, "out", None)
-                if out is None:
-                    self._compute_outputs()
-                else:
-                    last = out.copy()
-                    self._compute_outputs()
-                    if not np.isfinite(out).all():
+                self._compute_outputs()
+                if self._good_out is not None:
+                    out = self.out
+                    total = out.sum()
+                    if total - total != 0.0 and not np.isfinite(out).all():    # (a sum may overflow)
                         bad = int(np.argmax(~np.isfinite(out)))
                         value = out[bad]
-                        out[:] = last
+                        out[:] = self._good_out[0]
                         raise StepFailure(f"output {list(self._output_deps)[bad]}={float(value)!r} at t={self.time}: not "
                                           f"finite (inputs {self._input_summary()}); outputs kept at their last values")
+                    self._good_out[0][:] = out
             except StepFailure as exc:
                 self._failed = str(exc)
                 self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
@@ -432,6 +436,11 @@ class SpaceRobotSlave(Fmi2Slave):
             raise ValueError(state.reason)
         for name, value in copy.deepcopy(state).items():
             setattr(self, name, value)
+        self._nonfinite_inputs = {i for i in range(len(self._inputs)) if not math.isfinite(self.u[i])}
+        self._feedthrough = any(self._output_deps.values())
+        if self._initialized and self._good_out is None:
+            out = getattr(self, "out", None)
+            self._good_out = [out.copy()] if isinstance(out, np.ndarray) and self._feedthrough else None
         if self._initialized:
             self._build()       # derived objects follow the restored parameters
             self._after_restore()
