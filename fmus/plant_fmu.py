@@ -56,7 +56,7 @@ class SpaceRobotPlant(SpaceRobotSlave):
         P("deflection_limit", DEFLECTION_LIMIT, "1",
           "Largest |xi| (|chi|) as a fraction of its link length (l0): beyond, doStep fails")
         P("substep_fraction", SUBSTEP_FRACTION, "1",
-          "Integrator substep times the highest natural frequency (RK4; 0.05 keeps 1e-4 accuracy)")
+          "Integrator substep times the highest natural frequency (RK4; see plant/integrator.py for its error table)")
 
         names = lay.names()
         self._init_names = []

@@ -9,18 +9,19 @@ Why RK4 and this fraction: the stiff part of the plant is its top vibration mode
 the paper configuration, carried mostly by the nearly massless cantilever joint). RK4's phase
 error per unit time for an oscillator is about omega (omega h)^4 / 120, and the global error
 scales as h^4. Measured against solve_ivp (rtol 1e-11) over 2 s of the paper configuration with
-a smooth torque sampled at 1 ms (max over all states):
+a smooth torque sampled at 1 ms (max over all states), and the work-energy balance over 20 s
+(|E(20) - E(0) - W| / |W|, W the work of the held torques):
 
-    fraction   substeps per 1 ms   position error   velocity error
-    0.05       13                  2.2e-10          1.2e-7
-    0.10        7                  2.7e-9           1.4e-6     <- default
+    fraction   substeps per 1 ms   position error   velocity error   energy balance, 20 s
+    0.05       13                  2.2e-10          1.2e-7           5.5e-7     <- default
+    0.07        9                                                    8.1e-7
+    0.10        7                  2.7e-9           1.4e-6           1.3e-5
     0.20        4                  2.5e-8           1.3e-5
     0.30        3                  8.0e-8           4.1e-5
 
-0.1 keeps a factor 70 below the 1e-4 (rad/s, m/s) velocity bound and 370 below the 1e-6
-position bound, for any communication step (tested from 20 us to 10 ms). RK4's stability limit
-(omega h < 2.8) is far away. Explicit, fixed cost per step, deterministic: what a co-simulation
-slave should be.
+The energy balance is the binding requirement (1e-6): 0.05 meets it with a factor 2 and keeps
+the states 800 (velocities) and 4500 (positions) times below their 1e-4 / 1e-6 bounds, for any
+communication step (tested from 20 us to 10 ms).
 """
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ import numpy as np
 
 from .model import SpaceRobotModel
 
-SUBSTEP_FRACTION = 0.1
+SUBSTEP_FRACTION = 0.05
 # The top frequency moves with the relative joint angles (paper configuration: 502 rad/s at
 # q(0), 538 rad/s with the arm straight); the margin keeps omega h <= SUBSTEP_FRACTION over that range.
 FREQUENCY_MARGIN = 1.25
