@@ -15,8 +15,10 @@ The loop reads top to bottom, like FMPy's simulateCS:
 
 Values are resolved to value references once; each step does one batched fmi2SetReal and one
 fmi2GetReal per FMU into preallocated numpy buffers, through fmpy's raw ctypes functions (no
-per-step list building or lookups). An FMU failure stops the run with a message naming the
-instance, the FMI function, its status and the time; the results up to there are kept.
+per-step list building or lookups). Only the outputs that feed a connection are read every step;
+outputs that are only recorded are read at recording steps (every `decimation`-th). An FMU
+failure stops the run with a message naming the instance, the FMI function, its status and the
+time; the results up to there are kept.
 """
 from __future__ import annotations
 
@@ -145,18 +147,18 @@ class _Instance:
         except KeyError:
             raise KeyError(f"{self.name}: no variable {name!r} in {self.path}") from None
 
-    def prepare_io(self, inputs: Sequence[str], outputs: Sequence[str]):
-        self.in_names, self.out_names = list(inputs), list(outputs)
-        vr_type = ctypes.c_uint * max(1, len(inputs))
-        self.in_vr = vr_type(*[self.vr(n) for n in inputs])
-        self.in_buf = np.zeros(max(1, len(inputs)))
-        self.in_ptr = self.in_buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        self.n_in = len(inputs)
-        vr_type = ctypes.c_uint * max(1, len(outputs))
-        self.out_vr = vr_type(*[self.vr(n) for n in outputs])
-        self.out_buf = np.zeros(max(1, len(outputs)))
-        self.out_ptr = self.out_buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        self.n_out = len(outputs)
+    def prepare_io(self, inputs: Sequence[str], outputs: Sequence[str], record_only: Sequence[str] = ()):
+        """Batched value references and buffers: `outputs` are read every step (they feed
+        connections), `record_only` only at recording steps (e.g. the plant's energy)."""
+        self.in_names, self.out_names, self.rec_names = list(inputs), list(outputs), list(record_only)
+        self.in_vr, self.in_buf, self.in_ptr, self.n_in = self._buffers(inputs)
+        self.out_vr, self.out_buf, self.out_ptr, self.n_out = self._buffers(outputs)
+        self.rec_vr, self.rec_buf, self.rec_ptr, self.n_rec = self._buffers(record_only)
+
+    def _buffers(self, names):
+        vr = (ctypes.c_uint * max(1, len(names)))(*[self.vr(n) for n in names])
+        buf = np.zeros(max(1, len(names)))
+        return vr, buf, buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), len(names)
 
     def free(self):
         try:
@@ -237,6 +239,17 @@ class CoSimulation:
         self.progress, self.quiet = progress, quiet
         self.timing: Dict[str, float] = {}
 
+    @staticmethod
+    def _read(inst: _Instance, off: int, roff: int, values: np.ndarray, recording: bool, t: float, logger):
+        """One fmi2GetReal of the exchanged outputs; at recording steps one more of the
+        record-only outputs."""
+        if inst.n_out:
+            _call(inst, "fmi2GetReal", inst._get(inst._component, inst.out_vr, inst.n_out, inst.out_ptr), t, logger)
+            values[off:off + inst.n_out] = inst.out_buf[: inst.n_out]
+        if recording and inst.n_rec:
+            _call(inst, "fmi2GetReal", inst._get(inst._component, inst.rec_vr, inst.n_rec, inst.rec_ptr), t, logger)
+            values[roff:roff + inst.n_rec] = inst.rec_buf[: inst.n_rec]
+
     def run(self) -> Results:
         spec = self.spec
         logger = _Logger(quiet=self.quiet)
@@ -250,28 +263,39 @@ class CoSimulation:
             spec.check(instances)
             order = execution_order(spec, instances)
             self.order = order
-            # inputs of each FMU and where their values come from (index into the global buffer)
-            out_index: Dict[Tuple[str, str], int] = {}
-            for n in order:
-                for var in instances[n].outputs:
-                    out_index[(n, var)] = len(out_index)
-            values = np.zeros(len(out_index))
-            sources: Dict[str, List[int]] = {}
-            for n in order:
-                conns = [c for c in spec.connections if c.dst == n]
-                inst = instances[n]
-                inst.prepare_io([c.dst_var for c in conns], inst.outputs)
-                sources[n] = np.array([out_index[(c.src, c.src_var)] for c in conns], dtype=int)
-            record = list(out_index) if self.record is None else [tuple(r.split(".", 1)) for r in self.record]
+            # Outputs that feed a connection are read every step; outputs only recorded are
+            # read at recording steps; the others never. Each FMU's values sit contiguously in
+            # one global buffer: [exchanged..., record-only...].
+            all_outputs = {(n, var) for n in order for var in instances[n].outputs}
+            record = sorted(all_outputs, key=lambda r: (order.index(r[0]), instances[r[0]].outputs.index(r[1]))) \
+                if self.record is None else [tuple(r.split(".", 1)) for r in self.record]
             for r in record:
-                if r not in out_index:
+                if r not in all_outputs:
                     raise CoSimulationError(f"cannot record {'.'.join(r)}: not an output of the system")
+            exchanged = {(c.src, c.src_var) for c in spec.connections}
+            recorded = set(record)
+            out_index: Dict[Tuple[str, str], int] = {}
+            offsets, rec_offsets = {}, {}
+            for n in order:
+                inst = instances[n]
+                ex = [v for v in inst.outputs if (n, v) in exchanged]
+                ro = [v for v in inst.outputs if (n, v) in recorded and (n, v) not in exchanged]
+                offsets[n] = len(out_index)
+                for v in ex:
+                    out_index[(n, v)] = len(out_index)
+                rec_offsets[n] = len(out_index)
+                for v in ro:
+                    out_index[(n, v)] = len(out_index)
+                conns = [c for c in spec.connections if c.dst == n]
+                inst.prepare_io([c.dst_var for c in conns], ex, ro)
+            values = np.zeros(len(out_index))
+            sources = {n: np.array([out_index[(c.src, c.src_var)] for c in spec.connections if c.dst == n], dtype=int)
+                       for n in order}
             rec_idx = np.array([out_index[r] for r in record], dtype=int)
             n_rec = self.n_steps // self.decimation + 1
             times = np.empty(n_rec)
             data = np.empty((n_rec, len(rec_idx)))
             results = Results([".".join(r) for r in record], times[:0], data[:0])
-            offsets = {n: out_index[(n, instances[n].outputs[0])] for n in order if instances[n].outputs}
 
             # --- instantiate, parameters, initialize
             for n in order:
@@ -302,39 +326,36 @@ class CoSimulation:
 
             # --- the loop
             h, gs = self.step, self.algorithm == "gauss-seidel"
-            plan = [(instances[n], sources[n], offsets.get(n, 0)) for n in order]
+            plan = [(instances[n], sources[n], offsets[n], rec_offsets[n]) for n in order]
             k_rec = 0
             t_io = t_step = 0.0
             next_report = 0.1
             for k in range(self.n_steps + 1):
                 t = self.start_time + k * h
                 t0 = _time.perf_counter()
+                recording = k % self.decimation == 0
                 if gs or k == 0:
                     # (Jacobi too at t0: consistent initial values through the chain, so that no
                     # FMU starts from the start values of unconnected inputs)
                     # outputs known at t first (no feedthrough), then the algebraic chain in
                     # dependency order, then the inputs of the FMUs without feedthrough
-                    for inst, src, off in plan:
+                    for inst, src, off, roff in plan:
                         if inst.feedthrough and inst.n_in:
                             np.take(values, src, out=inst.in_buf[: inst.n_in])
                             _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
-                        if inst.n_out:
-                            _call(inst, "fmi2GetReal", inst._get(inst._component, inst.out_vr, inst.n_out, inst.out_ptr), t, logger)
-                            values[off:off + inst.n_out] = inst.out_buf[: inst.n_out]
-                    for inst, src, off in plan:
+                        self._read(inst, off, roff, values, recording, t, logger)
+                    for inst, src, off, roff in plan:
                         if not inst.feedthrough and inst.n_in:
                             np.take(values, src, out=inst.in_buf[: inst.n_in])
                             _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
                 else:
-                    for inst, src, off in plan:
-                        if inst.n_out:
-                            _call(inst, "fmi2GetReal", inst._get(inst._component, inst.out_vr, inst.n_out, inst.out_ptr), t, logger)
-                            values[off:off + inst.n_out] = inst.out_buf[: inst.n_out]
-                    for inst, src, off in plan:
+                    for inst, src, off, roff in plan:
+                        self._read(inst, off, roff, values, recording, t, logger)
+                    for inst, src, off, roff in plan:
                         if inst.n_in:
                             np.take(values, src, out=inst.in_buf[: inst.n_in])
                             _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
-                if k % self.decimation == 0:
+                if recording:
                     times[k_rec] = t
                     np.take(values, rec_idx, out=data[k_rec])
                     k_rec += 1
@@ -342,7 +363,7 @@ class CoSimulation:
                 if k == self.n_steps:
                     break
                 t1 = _time.perf_counter()
-                for inst, _, _ in plan:
+                for inst, _, _, _ in plan:
                     _call(inst, "fmi2DoStep", inst._step(inst._component, t, h, 1), t, logger)
                 t2 = _time.perf_counter()
                 t_io += t1 - t0

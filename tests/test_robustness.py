@@ -239,8 +239,11 @@ def test_slow_controller_state_never_becomes_nan(fmu_dir):
 
 @pytest.mark.parametrize("torque,pattern", [
     (2e3, r"(xi\d_\d|chi)=\S+ m at t=\S+: beyond the small-deflection bound"),
-    (1e9, r"plant state diverged between t=0.0 and t=0.001 \(mass matrix not positive definite.* "
-          r"under the torques tau0=0, tau1=0, tau2=1e\+09"),
+    # Within one step the blow-up is caught either by the Cholesky solve (the mass matrix is no
+    # longer positive definite) or by the state check afterwards (NaN): which comes first
+    # depends on the substep, both are one-line errors naming what diverged.
+    (1e9, r"plant state diverged( between t=0.0 and t=0.001 \(mass matrix not positive definite.* "
+          r"under the torques tau0=0, tau1=0, tau2=1e\+09|: q\d=nan at t=0.001)"),
 ])
 def test_plant_divergence_is_an_error_not_nan(fmu_dir, torque, pattern):
     """A torque far beyond the actuators drives the plant out of its model's validity, over a
