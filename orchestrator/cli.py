@@ -267,7 +267,14 @@ def main(argv=None):
     p.set_defaults(func=cmd_ssd)
 
     args = parser.parse_args(argv)
-    args.func(args)
+    from .system import SystemError_
+    try:
+        args.func(args)
+    except (SystemError_, KeyError, FileNotFoundError, ValueError) as exc:
+        # bad input (an unknown scenario, a missing or unreadable .ssp, a malformed --set):
+        # one line naming it, no traceback
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        raise SystemExit(f"error: {msg}")
 
 
 if __name__ == "__main__":

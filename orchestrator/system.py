@@ -50,7 +50,10 @@ class SystemSpec:
             if inst not in self.components:
                 raise SystemError_(f"override {a!r}: no instance {inst!r} (instances: {', '.join(self.components)})")
             v = value.strip().lower()
-            parsed = True if v == "true" else False if v == "false" else float(value)
+            try:
+                parsed = True if v == "true" else False if v == "false" else float(value)
+            except ValueError:
+                raise SystemError_(f"override {a!r}: {value!r} is not a number, true or false") from None
             self.parameters.setdefault(inst, {})[var] = parsed
         return self
 
@@ -90,7 +93,10 @@ def read_ssp(path, fmu_dir: Optional[Path] = None) -> SystemSpec:
     path = Path(path)
     if not path.is_file():
         raise SystemError_(f"SSP file {path} not found")
-    ssd = read_ssd(str(path), validate=True)
+    try:
+        ssd = read_ssd(str(path), validate=True)
+    except Exception as exc:      # not a zip, no SystemStructure.ssd, schema violation
+        raise SystemError_(f"SSP file {path} cannot be read: {type(exc).__name__}: {exc}") from None
     system = ssd.system
     components, parameters = {}, {}
     unpack = path.with_suffix("")

@@ -149,3 +149,20 @@ def test_cli_run_writes_csv_and_metadata(tmp_path):
     assert header[0] == "time" and "plant.q0" in header and "actuator.tau1" in header
     rows = (out / "practical_wAFA.csv").read_text().splitlines()[1:]
     assert len(rows) == 51
+
+
+@pytest.mark.parametrize("args,text", [
+    (["run", "nosuch"], "unknown scenario 'nosuch'"),
+    (["run", "/nonexistent/x.ssp"], "x.ssp not found"),
+    (["run", "paper_wAFA", "--set", "plant.l1=abc"], "'abc' is not a number"),
+])
+def test_cli_bad_input_is_one_line(tmp_path, ssp_dir, args, text):
+    """Bad input on the command line: exit status 1, one 'error:' line naming it, no traceback."""
+    (tmp_path / "build").mkdir()
+    (tmp_path / "build" / "ssp").symlink_to(ssp_dir)
+    cmd = [sys.executable, "-m", "orchestrator.cli", "--build-dir", str(tmp_path / "build")] + args + ["--no-build", "--quiet"]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1
+    assert "Traceback" not in res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert last.startswith("error:") and text in last, res.stderr
