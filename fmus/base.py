@@ -16,7 +16,7 @@
 pythonfmu turns any Python exception into fmi2Fatal, the only refusal it offers from Python.
 A bad parameter at `fmi2ExitInitializationMode` is therefore refused by an error log naming it
 (the call itself returns fmi2OK: libcosim aborts the host process on any failure of that call),
-and every later doStep returns fmi2Discard with the same message (docs/robustness.md).
+and every later doStep returns fmi2Discard with the same message (README, Robustness).
 pythonfmu 0.7's exception handler also releases the C++ side's references to the instance, its
 class and its log queue, which fmi2FreeInstance then releases again: every Fatal corrupted the
 host's heap (a segfault at the next garbage collection or the second Fatal in a process).

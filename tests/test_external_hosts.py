@@ -1,4 +1,4 @@
-"""The FMUs in hosts other than our master (issue 5, docs/external_hosts.md).
+"""The FMUs in hosts other than our master (issue 5, README, Running the FMUs in other hosts).
 
 - libcosim (PyPI `libcosimpy`, optional extra `external`): the shipped SSPs run unchanged, and
   agree with our master in Jacobi mode (the same algorithm) to rounding; failures are clean.
@@ -247,7 +247,7 @@ def _libpython():
 
 
 def host_environment(preload=True):
-    """What docs/external_hosts.md prescribes: the base Python as PYTHONHOME, the venv's
+    """What README, Running the FMUs in other hosts prescribes: the base Python as PYTHONHOME, the venv's
     site-packages (numpy, scipy) on PYTHONPATH, libpython in the global symbol scope."""
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"),
            "PYTHONHOME": sys.base_prefix,
@@ -352,7 +352,7 @@ def test_c_host_gets_the_parameter_error_through_its_logger(c_host, plant_unzipp
 
 def test_c_host_needs_libpython_in_the_global_scope(c_host, plant_unzipped, fmu_dir):
     """Without libpython preloaded the FMU library does not even load (its Python symbols are
-    left to the host process): a clean dlopen error, which docs/external_hosts.md quotes. With
+    left to the host process): a clean dlopen error, which README, Running the FMUs in other hosts quotes. With
     FMI_HOST_LIBPYTHON (the host dlopens it RTLD_GLOBAL itself) instead of LD_PRELOAD it runs."""
     md = read_model_description(str(fmu_dir / "SpaceRobotPlant.fmu"))
     res = run_c_host(c_host, plant_unzipped, md, env=host_environment(preload=False), n_steps=2)
