@@ -30,13 +30,20 @@ from .fuzzy import FuzzyBasis
 from .rigid import FastRigidModel
 
 
-def nominal_plant_parameters(true: PlantParameters | None = None) -> PlantParameters:
-    """The controller's nominal plant: the true (Table 1) plant with the inertia errors of
-    chosen_values (NOMINAL_MASS_FACTOR on m0 and rho, NOMINAL_INERTIA_FACTOR on J0)."""
+def nominal_plant_parameters(true: PlantParameters | None = None, mass_factor: float = cv.NOMINAL_MASS_FACTOR,
+                             inertia_factor: float = cv.NOMINAL_INERTIA_FACTOR) -> PlantParameters:
+    """The controller's nominal plant (Eq. 20): the true (default Table 1) plant with its mass
+    parameters m0, rho scaled by `mass_factor` and J0 by `inertia_factor` (chosen_values)."""
     true = PlantParameters() if true is None else true
-    return replace(true, m0=true.m0 * cv.NOMINAL_MASS_FACTOR,
-                   rho=tuple(r * cv.NOMINAL_MASS_FACTOR for r in true.rho),
-                   J0=true.J0 * cv.NOMINAL_INERTIA_FACTOR)
+    return replace(true, m0=true.m0 * mass_factor, rho=tuple(r * mass_factor for r in true.rho),
+                   J0=true.J0 * inertia_factor)
+
+
+def evenly_spaced_centres(n_rules: int, lo: float = cv.FUZZY_CENTRE_RANGE[0],
+                          hi: float = cv.FUZZY_CENTRE_RANGE[1]) -> tuple:
+    """One scalar centre per rule (broadcast over all inputs), evenly over [lo, hi]; one rule
+    sits in the middle."""
+    return tuple(np.linspace(lo, hi, n_rules)) if n_rules > 1 else ((lo + hi) / 2,)
 
 
 def _positive(name, value):
@@ -89,8 +96,7 @@ class SlowControllerParameters:
                 raise ParameterError(f"beta2={self.beta2!r}: expected a scalar or {n1} values")
         set_("beta2", b2)
         if self.fuzzy_centres is None:
-            lo, hi = cv.FUZZY_CENTRE_RANGE
-            centres = tuple(np.linspace(lo, hi, self.n_rules)) if self.n_rules > 1 else ((lo + hi) / 2,)
+            centres = evenly_spaced_centres(self.n_rules)
         else:
             centres = self.fuzzy_centres
         try:

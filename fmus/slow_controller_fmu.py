@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from controllers import chosen_values as cv
-from controllers.dsc import SlowController as SlowControllerModel, SlowControllerParameters, nominal_plant_parameters
+from controllers.dsc import (SlowController as SlowControllerModel, SlowControllerParameters,
+                             evenly_spaced_centres, nominal_plant_parameters)
 from fmus.base import SpaceRobotSlave, StepFailure
 from plant import table1
 from plant.parameters import ParameterError, PlantParameters
@@ -69,15 +70,11 @@ class SlowController(SpaceRobotSlave):
             if not getattr(self, name) > 0:
                 raise ParameterError(f"{name}={getattr(self, name)!r}: must be > 0")
         true = PlantParameters.for_structure(table1.MODES if n1 == len(table1.Q_DESIRED) else (2,) * (n1 - 1))
-        from dataclasses import replace
-        nominal = replace(true, m0=true.m0 * self.nominal_mass_factor,
-                          rho=tuple(r * self.nominal_mass_factor for r in true.rho),
-                          J0=true.J0 * self.nominal_inertia_factor)
-        centres = np.linspace(self.fuzzy_centre_min, self.fuzzy_centre_max, self.n_rules) if self.n_rules > 1 \
-            else np.array([0.5 * (self.fuzzy_centre_min + self.fuzzy_centre_max)])
+        nominal = nominal_plant_parameters(true, self.nominal_mass_factor, self.nominal_inertia_factor)
+        centres = evenly_spaced_centres(self.n_rules, self.fuzzy_centre_min, self.fuzzy_centre_max)
         self.params = SlowControllerParameters(
             c1=self.c1, c2=self.c2, eta2=self.eta2, beta1=self.beta1, beta2=self.beta2, lambda1=self.lambda1,
-            lambda2=self.lambda2, n_rules=self.n_rules, fuzzy_centres=tuple(centres), fuzzy_widths=self.fuzzy_width,
+            lambda2=self.lambda2, n_rules=self.n_rules, fuzzy_centres=centres, fuzzy_widths=self.fuzzy_width,
             use_approximator=self.use_approximator, nominal_plant=nominal)
         self.controller = SlowControllerModel(self.params)
 

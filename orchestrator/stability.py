@@ -75,7 +75,7 @@ import numpy as np
 
 from controllers import chosen_values as cv
 from controllers.dead_zone import ARRANGEMENTS, DeadZoneParameters, actuator_output
-from controllers.dsc import SlowController, SlowControllerParameters
+from controllers.dsc import SlowController, SlowControllerParameters, evenly_spaced_centres, nominal_plant_parameters
 from controllers.lqr import DESIGNS, FastController, FastControllerParameters
 from controllers.reference import PROFILES, Reference, ReferenceParameters
 from plant import table1
@@ -178,16 +178,15 @@ def pure_components(scenario_name: str, overrides: Overrides = None) -> Componen
     true = PlantParameters.for_structure(modes)          # the FMU's nominal model ignores plant overrides
     mf = float(sp.get("nominal_mass_factor", cv.NOMINAL_MASS_FACTOR))
     jf = float(sp.get("nominal_inertia_factor", cv.NOMINAL_INERTIA_FACTOR))
-    nominal = replace(true, m0=true.m0 * mf, rho=tuple(r * mf for r in true.rho), J0=true.J0 * jf)
+    nominal = nominal_plant_parameters(true, mf, jf)
     n_rules = int(sp.get("n_rules", ds.n_rules))
-    c_lo = float(sp.get("fuzzy_centre_min", cv.FUZZY_CENTRE_RANGE[0]))
-    c_hi = float(sp.get("fuzzy_centre_max", cv.FUZZY_CENTRE_RANGE[1]))
-    centres = np.linspace(c_lo, c_hi, n_rules) if n_rules > 1 else np.array([0.5 * (c_lo + c_hi)])
+    centres = evenly_spaced_centres(n_rules, float(sp.get("fuzzy_centre_min", cv.FUZZY_CENTRE_RANGE[0])),
+                                    float(sp.get("fuzzy_centre_max", cv.FUZZY_CENTRE_RANGE[1])))
     slow = SlowController(SlowControllerParameters(
         c1=float(sp.get("c1", ds.c1)), c2=float(sp.get("c2", ds.c2)), eta2=float(sp.get("eta2", ds.eta2)),
         beta1=float(sp.get("beta1", ds.beta1)), beta2=float(sp.get("beta2", ds.beta2[0])),
         lambda1=float(sp.get("lambda1", ds.lambda1)), lambda2=float(sp.get("lambda2", ds.lambda2)),
-        n_rules=n_rules, fuzzy_centres=tuple(centres), fuzzy_widths=float(sp.get("fuzzy_width", cv.FUZZY_WIDTH)),
+        n_rules=n_rules, fuzzy_centres=centres, fuzzy_widths=float(sp.get("fuzzy_width", cv.FUZZY_WIDTH)),
         use_approximator=bool(sp.get("use_approximator", True)), nominal_plant=nominal))
 
     # --- fast controller (fmus/fast_controller_fmu.py)
