@@ -20,6 +20,21 @@ from plant.parameters import PlantParameters
 from plant.singular_perturbation import RigidModel
 
 
+def relative_angle_design(n1: int, seed: int):
+    """The trigonometric basis of the fits: the pair matrix S (phi = S q, the absolute-angle
+    differences theta_b - theta_a, 0 <= a < b <= n), random sample configurations Q and the
+    design matrix X = [1, cos(phi), sin(phi)] at them (4 samples per unknown and 4 more)."""
+    pairs = [(a, b) for a in range(n1) for b in range(a + 1, n1)]
+    S = np.zeros((len(pairs), n1))          # phi_p = S_p . q
+    for p, (a, b) in enumerate(pairs):
+        S[p, a + 1:b + 1] = 1.0
+    n_samples = 4 * (2 * len(pairs) + 1) + 4
+    Q = np.random.default_rng(seed).uniform(-np.pi, np.pi, size=(n_samples, n1))
+    phi = Q @ S.T
+    X = np.hstack([np.ones((n_samples, 1)), np.cos(phi), np.sin(phi)])
+    return S, Q, X
+
+
 class FastRigidModel:
     """M_ss(q) and h_ss(q, q') of the rigid model of `params` (Eq. 15), cheap to evaluate."""
 
@@ -28,18 +43,10 @@ class FastRigidModel:
         rigid = RigidModel(SpaceRobotModel(params))
         n1 = params.n_links + 1
         self.n_q = n1
-        pairs = [(a, b) for a in range(n1) for b in range(a + 1, n1)]
-        S = np.zeros((len(pairs), n1))          # phi_p = S_p . q
-        for p, (a, b) in enumerate(pairs):
-            S[p, a + 1:b + 1] = 1.0
+        S, Q, X = relative_angle_design(n1, seed)
         self._S = S
         self._ST = np.ascontiguousarray(S.T)
-        P = len(pairs)
-        rng = np.random.default_rng(seed)
-        n_samples = 4 * (2 * P + 1) + 4
-        Q = rng.uniform(-np.pi, np.pi, size=(n_samples, n1))
-        phi = Q @ S.T
-        X = np.hstack([np.ones((n_samples, 1)), np.cos(phi), np.sin(phi)])
+        P = S.shape[0]
         Y = np.array([rigid.M_ss(q).ravel() for q in Q])
         coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
         resid = np.max(np.abs(X @ coef - Y)) / np.max(np.abs(Y))
@@ -100,17 +107,9 @@ class SlowManifoldModel:
         lay = model.layout
         n1, N = lay.n_q, lay.n
         self.n_q, self.N = n1, N
-        pairs = [(a, b) for a in range(n1) for b in range(a + 1, n1)]
-        S = np.zeros((len(pairs), n1))
-        for p, (a, b) in enumerate(pairs):
-            S[p, a + 1:b + 1] = 1.0
+        S, Qs, X = relative_angle_design(n1, seed)
         self._S = S
-        P = len(pairs)
-        rng = np.random.default_rng(seed)
-        n_samples = 4 * (2 * P + 1) + 4
-        Qs = rng.uniform(-np.pi, np.pi, size=(n_samples, n1))
-        phi = Qs @ S.T
-        X = np.hstack([np.ones((n_samples, 1)), np.cos(phi), np.sin(phi)])
+        P = S.shape[0]
         eye = np.eye(n1)
         rows = []
         for q in Qs:
