@@ -192,6 +192,12 @@ class SpaceRobotSlave(Fmi2Slave):
         self.register_variable(var, nested=False)
         return var
 
+    def add_inputs(self, specs) -> List[str]:
+        """Register (name, unit, description) inputs in order as self.u[0..]; their names."""
+        for k, (name, unit, description) in enumerate(specs):
+            self.add_input(name, unit, description, index=k)
+        return [name for name, _, _ in specs]
+
     def add_input(self, name: str, unit: str, description: str, index: int, start: float = 0.0):
         """A continuous input stored in `self.u[index]` (a numpy array the subclass creates);
         setting it marks the direct-feedthrough outputs stale."""

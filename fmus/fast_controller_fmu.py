@@ -48,9 +48,7 @@ class FastController(SpaceRobotSlave):
             unit = "rad/s" if k < n1 else "m/s"
             inputs.append((f"d{name}", unit, f"Measured d{name}/dt"))
         inputs += [(f"tau_c{i}", "N.m", f"Slow command for q{i} (used for z_bar, Eq. 14)") for i in range(n1)]
-        for k, (name, unit, desc) in enumerate(inputs):
-            self.add_input(name, unit, desc, index=k)
-        deps = [n for n, _, _ in inputs]
+        deps = self.add_inputs(inputs)
         for i in range(n1):
             self.add_output(f"tau_f{i}", "N.m", f"Vibration-suppression torque on q{i} (Eq. 57)",
                             getter=lambda i=i: self.out[i], depends_on=deps)

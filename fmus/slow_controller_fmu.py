@@ -52,9 +52,7 @@ class SlowController(SpaceRobotSlave):
         names += [(f"dq{i}", "rad/s", f"Measured dq{i}/dt") for i in range(n1)]
         names += [(f"qd{i}", "rad", f"Desired q{i}") for i in range(n1)]
         names += [(f"dqd{i}", "rad/s", f"Desired dq{i}/dt") for i in range(n1)]
-        for k, (name, unit, desc) in enumerate(names):
-            self.add_input(name, unit, desc, index=k)
-        deps = [n for n, _, _ in names]
+        deps = self.add_inputs(names)
         for i in range(n1):
             self.add_output(f"tau_c{i}", "N.m", f"Slow command for q{i} before the dead zone (Eq. 34)",
                             getter=lambda i=i: self.out[i], depends_on=deps)
