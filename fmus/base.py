@@ -1,68 +1,52 @@
-"""One base class for all our pythonfmu slaves: what pythonfmu 0.7 leaves out.
+"""The base class of our FMUs: lifecycle, refusal of bad input, and lean FMI glue.
 
-- units on every Real and the `UnitDefinitions` they need; a description on every variable;
-- `ModelStructure`: `dependencies` on every output (the real direct-feedthrough lists) and
-  `InitialUnknowns` with their dependencies, so that `fmpy validate` passes;
-- full-state `fmi2GetFMUstate`/`fmi2SetFMUstate` and serialization by pickle (numpy arrays
-  included), returning copies;
+What every FMU gets from it:
+- registration of parameters, inputs (one numpy vector `self.u`) and outputs (elements of a
+  numpy array, or a getter), with units and the real direct-feedthrough dependencies
+  (written into the model description by fmus/model_description.py);
 - parameter validation when initialization ends (every Real parameter finite, then the pure
-  model's checks; the message names the FMU parameter), and a `do_step` that never lets an
-  exception escape: a failure is logged with status error (naming the variable or parameter
-  and the time) and the step returns fmi2Discard instead of killing the host with fmi2Fatal;
+  model's checks; the message names the FMU parameter), refused by an error log and
+  fmi2Discard on every later doStep, never by an exception (see below);
+- a `do_step` that never lets an exception escape: a failure is logged with status error
+  (naming the variable or parameter and the time) and the step returns fmi2Discard;
 - non-finite inputs caught where they are used (doStep, and direct-feedthrough outputs, which
-  then keep their last value instead of becoming NaN), never at fmi2SetReal;
-- output getters that never raise.
+  then keep their last finite values instead of becoming NaN), never at fmi2SetReal, where an
+  exception would be fmi2Fatal and a host may still overwrite the value;
+- full-state fmi2GetFMUstate/fmi2SetFMUstate, serialized by pickle, returning copies.
 
-pythonfmu turns any Python exception into fmi2Fatal, the only refusal it offers from Python.
-A bad parameter at `fmi2ExitInitializationMode` is therefore refused by an error log naming it
-(the call itself returns fmi2OK: libcosim aborts the host process on any failure of that call),
-and every later doStep returns fmi2Discard with the same message (README, Robustness).
-pythonfmu 0.7's exception handler also releases the C++ side's references to the instance, its
-class and its log queue, which fmi2FreeInstance then releases again: every Fatal corrupted the
-host's heap (a segfault at the next garbage collection or the second Fatal in a process).
-Every FMI entry point is therefore wrapped (`_fmi_entry`): an exception leaving it first gives
-those three objects the one reference the handler takes (see `_give_handler_references`).
+The FMI glue is batched: `set_real` of the whole input vector (what a master sends every
+step) is one list assignment into `self.u` plus a non-finite test on the sum, and `get_real`
+computes the direct-feedthrough outputs once and returns a slice of one array as a list; the
+plan for a value-reference list is built once and cached. pythonfmu's C wrapper converts every
+call's lists itself (1-2.5 us per call, the floor our benchmark measures); the glue adds a few
+tenths of a microsecond to that.
+
+pythonfmu turns any Python exception into fmi2Fatal, the only refusal it offers from Python,
+and its exception handler mishandles references (fmus/pythonfmu_compat.py). So bad parameters
+are refused by an error log naming them (fmi2ExitInitializationMode itself returns fmi2OK:
+libcosim aborts the host process on any failure of that call), and every entry point hands
+the handler its references before an exception can leave it.
 """
 from __future__ import annotations
 
 import copy
-import ctypes
-import functools
 import math
 import pickle
 import re
-import sys
 import traceback
 from typing import Callable, Dict, Iterable, List, Optional, Sequence
-from xml.etree.ElementTree import Element, SubElement
+from xml.etree.ElementTree import Element
 
 import numpy as np
 
+from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real
-from pythonfmu.default_experiment import DefaultExperiment
 
-# name -> exponents of SI base units (FMI 2.0 BaseUnit attributes)
-UNIT_DEFINITIONS: Dict[str, Dict[str, int]] = {
-    "1": {},
-    "s": {"s": 1},
-    "rad": {"rad": 1},
-    "rad/s": {"rad": 1, "s": -1},
-    "rad/s2": {"rad": 1, "s": -2},
-    "1/s": {"s": -1},
-    "m": {"m": 1},
-    "m/s": {"m": 1, "s": -1},
-    "kg": {"kg": 1},
-    "kg.m2": {"kg": 1, "m": 2},
-    "kg/m": {"kg": 1, "m": -1},
-    "N.m": {"kg": 1, "m": 2, "s": -2},
-    "N.m.s": {"kg": 1, "m": 2, "s": -1},
-    "N.m2": {"kg": 1, "m": 3, "s": -2},
-    "N/m": {"kg": 1, "s": -2},
-    "J": {"kg": 1, "m": 2, "s": -2},
-    "kg.m2/s": {"kg": 1, "m": 2, "s": -1},
-}
+from fmus import model_description
+from fmus.model_description import UNIT_DEFINITIONS
+from fmus.pythonfmu_compat import FMI_ENTRY_POINTS, fmi_entry, install_entry_points, reraise_from_entry
 
 
 class StepFailure(Exception):
@@ -77,54 +61,15 @@ class _InvalidState:
         self.reason = reason
 
 
-def _give_handler_references(slave) -> None:
-    """pythonfmu 0.7 (PySlaveInstance::handle_py_exception -> cleanPyObject) answers a Python
-    exception with Py_XDECREF of the instance, its class and its log queue, without clearing
-    the pointers; fmi2FreeInstance (the destructor) releases them again. Called just before an
-    exception leaves an FMI call, this adds the one reference the handler takes, so that the
-    counts stay right: the instance lives until fmi2FreeInstance, and fmi2Terminate/fmi2Reset
-    after the Fatal stay harmless. (Same raw-count technique as the launcher guard in build.py.)
-    Called outside pythonfmu (a pure-Python test), it only leaks these three objects."""
-    for obj in (slave, type(slave), slave.log_queue):
-        ctypes.c_ssize_t.from_address(id(obj)).value += 1
-
-
-# Methods the C wrapper calls on the instance (PyObject_CallMethod by name).
-FMI_ENTRY_POINTS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
-                    "terminate", "get_real", "get_integer", "get_boolean", "get_string", "set_real",
-                    "set_integer", "set_boolean", "set_string", "_get_fmu_state", "_set_fmu_state",
-                    "_get_log_queue")
-
-
-def _fmi_entry(method):
-    if getattr(method, "_fmi_entry", False):
-        return method
-
-    @functools.wraps(method)
-    def entry(self, *args, **kwargs):
-        try:
-            return method(self, *args, **kwargs)
-        except BaseException as exc:
-            if not getattr(exc, "_handler_references_given", False):   # once, also when nested
-                _give_handler_references(self)
-                try:
-                    exc._handler_references_given = True
-                except Exception:
-                    pass
-            raise
-
-    entry._fmi_entry = True
-    return entry
-
-
 _INDEXED_FIELD = re.compile(r"^(\w+)\[(\d+)\]=")
 _PLAIN_FIELD = re.compile(r"^(\w+)=")
 
 
 class SpaceRobotSlave(Fmi2Slave):
-    """Base of our FMUs. Subclasses register variables with `add_parameter`, `add_input`,
-    `add_output`, implement `_build` (validate parameters, build the pure model), `_reset_state`,
-    `_step(t, h)` and optionally `_compute_outputs()` (direct feedthrough, on read)."""
+    """Base of our FMUs. Subclasses create `self.u` (inputs) and usually `self.out`, register
+    variables with `add_parameter`, `add_switch`, `add_inputs`, `add_output`, and implement
+    `_build` (validate the parameters, build the pure model), `_reset_state`, `_step(t, h)`
+    and, for direct feedthrough, `_compute_outputs()` (fills `self.out` from `self.u`)."""
 
     author = "space-robot-fmi"
     license = "MIT"
@@ -134,9 +79,7 @@ class SpaceRobotSlave(Fmi2Slave):
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
-        for name in FMI_ENTRY_POINTS:          # also the overrides a subclass defines
-            if name in cls.__dict__:
-                setattr(cls, name, _fmi_entry(cls.__dict__[name]))
+        install_entry_points(cls)           # also the overrides a subclass defines
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -145,13 +88,19 @@ class SpaceRobotSlave(Fmi2Slave):
         self._initial_deps: Dict[str, Optional[List[str]]] = {}
         self._parameters: List[str] = []
         self._inputs: List[str] = []
+        self._input_vrs: List[int] = []
+        self._input_index: Dict[int, int] = {}
+        self._array_outputs: Dict[int, tuple] = {}      # vr -> (array attribute, index)
+        self._get_plans: Dict[tuple, Callable] = {}
+        self._get_last = (None, None)
         self._outputs_dirty = True
         self._preview_valid = False
         self._preview_broken = False
         self._initialized = False
         self._failed = None
+        self._feedthrough = False
         self._nonfinite_inputs = set()
-        self._good_out = None           # [copy of self.out]: the last finite outputs (feedthrough FMUs)
+        self._good_out = None           # the last finite outputs (a list; feedthrough FMUs)
         self.time = 0.0
 
     # ------------------------------------------------------------------ registration
@@ -168,7 +117,7 @@ class SpaceRobotSlave(Fmi2Slave):
         return var
 
     def add_parameter(self, name: str, start: float, unit: str, description: str):
-        """A fixed parameter stored as attribute `name` (exact start value)."""
+        """A fixed Real parameter stored as attribute `name` (exact start value)."""
         setattr(self, name, float(start))
         self._parameters.append(name)
         return self._register(name, Fmi2Causality.parameter, unit, description,
@@ -193,91 +142,156 @@ class SpaceRobotSlave(Fmi2Slave):
         return var
 
     def add_inputs(self, specs) -> List[str]:
-        """Register (name, unit, description) inputs in order as self.u[0..]; their names."""
-        for k, (name, unit, description) in enumerate(specs):
-            self.add_input(name, unit, description, index=k)
+        """Register (name, unit, description) continuous inputs as self.u[0..], in order (the
+        subclass creates `self.u`); returns their names."""
+        for name, unit, description in specs:
+            index = len(self._inputs)
+            self._inputs.append(name)
+            self.u[index] = 0.0
+            var = self._register(name, Fmi2Causality.input, unit, description, start=0.0,
+                                 variability=Fmi2Variability.continuous,
+                                 getter=lambda i=index: self.u[i], setter=lambda v, i=index: self._set_input(i, v))
+            self._input_vrs.append(var.value_reference)
+            self._input_index[var.value_reference] = index
         return [name for name, _, _ in specs]
 
-    def add_input(self, name: str, unit: str, description: str, index: int, start: float = 0.0):
-        """A continuous input stored in `self.u[index]` (a numpy array the subclass creates);
-        setting it marks the direct-feedthrough outputs stale."""
-        self._inputs.append(name)
-        self.u[index] = start
+    def _set_input(self, i: int, v: float):
+        self.u[i] = v
+        self._outputs_dirty = True
+        if v - v != 0.0:            # NaN or +-inf: noted here, refused where it is used
+            self._nonfinite_inputs.add(i)
+        elif self._nonfinite_inputs:
+            self._nonfinite_inputs.discard(i)
 
-        def set_and_mark(v, i=index):
-            self.u[i] = v
-            self._outputs_dirty = True
-            if v - v != 0.0:            # NaN or +-inf: noted here, refused where it is used
-                self._nonfinite_inputs.add(i)
-            elif self._nonfinite_inputs:
-                self._nonfinite_inputs.discard(i)
-
-        return self._register(name, Fmi2Causality.input, unit, description, start=float(start),
-                              variability=Fmi2Variability.continuous,
-                              getter=lambda i=index: self.u[i], setter=set_and_mark)
-
-    def add_output(self, name: str, unit: str, description: str, getter: Callable,
-                   depends_on: Iterable[str] = (), initial_depends_on: Optional[Iterable[str]] = None):
-        """A continuous output. `depends_on`: the inputs it depends on directly (its ModelStructure
-        dependencies; empty for states). `initial_depends_on`: the knowns (inputs, exact
-        parameters) it depends on at initialization; None means all parameters and its inputs."""
+    def add_output(self, name: str, unit: str, description: str, array: Optional[str] = None, index: int = 0,
+                   getter: Optional[Callable] = None, depends_on: Iterable[str] = (),
+                   initial_depends_on: Optional[Iterable[str]] = None):
+        """A continuous output: element `index` of the numpy array attribute `array` (the fast
+        path: read as one slice), or the value of `getter()`. `depends_on`: the inputs it
+        depends on directly (its ModelStructure dependencies; empty for states).
+        `initial_depends_on`: the knowns (inputs, exact parameters) it depends on at
+        initialization; None means all parameters and its inputs."""
         self._output_deps[name] = list(depends_on)
         self._initial_deps[name] = None if initial_depends_on is None else list(initial_depends_on)
+        if array is not None:
+            getter = lambda a=array, i=index: getattr(self, a)[i]
+
         def read(g=getter, n=name):
-            self._refresh_outputs()
-            if not self._initialized and self._preview_broken:
-                # parameters invalid (warned once, rejected at exit init): the start value
-                # where there is one, NaN only for the outputs that need the model (energy)
-                try:
-                    return g()
-                except Exception:
-                    return math.nan
             try:
                 return g()
             except Exception as exc:    # an output is not computable now: say so, never Fatal
-                self.log(f"{self.instance_name}: output {n} not computable at t={self.time}: "
-                         f"{type(exc).__name__}: {exc}", Fmi2Status.error)
-                return math.nan
-        return self._register(name, Fmi2Causality.output, unit, description,
-                              variability=Fmi2Variability.continuous, initial=Fmi2Initial.calculated,
-                              getter=read)
+                if self._initialized or not self._preview_broken:
+                    self.log(f"{self.instance_name}: output {n} not computable at t={self.time}: "
+                             f"{type(exc).__name__}: {exc}", Fmi2Status.error)
+                return math.nan         # (parameters invalid: only outputs that need the model)
+
+        var = self._register(name, Fmi2Causality.output, unit, description, variability=Fmi2Variability.continuous,
+                             initial=Fmi2Initial.calculated, getter=read)
+        if array is not None:
+            self._array_outputs[var.value_reference] = (array, index)
+        return var
 
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options: Dict[str, str] = dict()) -> Element:
         root = super().to_xml(model_options)
-        index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
-        # UnitDefinitions go right after CoSimulation (FMI 2.0 schema order).
-        units = Element("UnitDefinitions")
-        for name in sorted(set(self._units.values())):
-            unit = SubElement(units, "Unit", {"name": name})
-            if UNIT_DEFINITIONS[name]:
-                SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNIT_DEFINITIONS[name].items()})
-        position = list(root).index(root.find("CoSimulation")) + 1
-        root.insert(position, units)
-        by_name = {v.name: v for v in self.vars.values()}
-        for sv in root.find("ModelVariables"):
-            real = sv.find("Real")
-            if real is not None:
-                real.set("unit", self._units[sv.get("name")])
-                if real.get("start") is not None:
-                    # pythonfmu writes %.16g, which does not round-trip a double (pi/2 came back
-                    # 4e-16 off); repr does.
-                    real.set("start", repr(float(by_name[sv.get("name")].getter())))
-        structure = root.find("ModelStructure")
-        for child in list(structure):
-            structure.remove(child)
-        outputs = SubElement(structure, "Outputs")
-        initial = SubElement(structure, "InitialUnknowns")
-        for name, deps in self._output_deps.items():
-            SubElement(outputs, "Unknown", {"index": str(index[name]),
-                                            "dependencies": " ".join(str(index[d]) for d in deps)})
-        for name in self._output_deps:           # InitialUnknowns are listed in index order
-            deps = self._initial_deps[name]
-            if deps is None:
-                deps = self._output_deps[name] + self._parameters
-            SubElement(initial, "Unknown", {"index": str(index[name]),
-                                            "dependencies": " ".join(str(index[d]) for d in sorted(deps, key=index.get))})
-        return root
+        variables = list(self.vars.values())
+        starts = {v.name: v.getter() for v in variables if isinstance(v, Real) and v.start is not None}
+        return model_description.patch(root, variables, self._units, starts, self._output_deps,
+                                       self._initial_deps, self._parameters)
+
+    # ------------------------------------------------------------------ the hot path
+    def get_real(self, vrs):
+        try:
+            if self._outputs_dirty or not self._initialized:
+                self._refresh_outputs()
+            last, plan = self._get_last
+            if vrs != last:
+                plan = self._get_plan(vrs)
+            return plan()
+        except BaseException as exc:
+            reraise_from_entry(self, exc)
+            raise
+
+    get_real._fmi_entry = True
+
+    def set_real(self, vrs, values):
+        try:
+            if vrs == self._input_vrs:      # the whole input vector in order: what a master sends
+                s = sum(values)
+                if s - s == 0.0:
+                    if self._nonfinite_inputs:
+                        self._nonfinite_inputs.clear()
+                    self.u[:] = values
+                    self._outputs_dirty = True
+                    return
+            for vr, value in zip(vrs, values):
+                var = self.vars[vr]
+                if not isinstance(var, Real):
+                    raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
+                i = self._input_index.get(vr)
+                if i is not None:
+                    self._set_input(i, value)
+                else:
+                    var.setter(value)
+        except BaseException as exc:
+            reraise_from_entry(self, exc)
+            raise
+
+    set_real._fmi_entry = True
+
+    def _get_plan(self, vrs) -> Callable:
+        key = tuple(vrs)
+        plan = self._get_plans.get(key)
+        if plan is None:
+            plan = self._get_plans[key] = self._make_get_plan(key)
+        self._get_last = (list(vrs), plan)
+        return plan
+
+    def _make_get_plan(self, vrs: tuple) -> Callable:
+        """One slice of one array when the references are consecutive elements of it, else one
+        getter per reference."""
+        getters = []
+        for vr in vrs:
+            var = self.vars[vr]
+            if not isinstance(var, Real):
+                raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
+            getters.append(var.getter)
+        located = [self._array_outputs.get(vr) for vr in vrs]
+        if vrs and all(located) and len({a for a, _ in located}) == 1:
+            array, first = located[0]
+            if [i for _, i in located] == list(range(first, first + len(vrs))):
+                stop = first + len(vrs)
+                return lambda: getattr(self, array)[first:stop].tolist()
+        return lambda: [float(g()) for g in getters]
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        try:
+            if self._failed is not None:
+                what = "refused" if not self._initialized else "after an earlier failure"
+                self.log(f"{self.instance_name}: doStep {what} ({self._failed})", Fmi2Status.error)
+                return False
+            try:
+                if not (0.0 < step_size < math.inf):
+                    raise StepFailure(f"communication step size {step_size!r} at t={current_time}: "
+                                      "must be > 0 and finite")
+                if self._nonfinite_inputs:
+                    self._check_inputs(current_time)
+                self._step(current_time, step_size)
+                self.time = current_time + step_size
+                self._outputs_dirty = True
+                return True
+            except StepFailure as exc:
+                self._failed = str(exc)
+            except Exception as exc:  # an unexpected bug: keep the host alive, say where
+                self._failed = f"{type(exc).__name__}: {exc} at t={current_time}"
+                self.log(traceback.format_exc(), Fmi2Status.error)
+            self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
+            return False
+        except BaseException as exc:
+            reraise_from_entry(self, exc)
+            raise
+
+    do_step._fmi_entry = True
 
     # ------------------------------------------------------------------ lifecycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -301,10 +315,13 @@ class SpaceRobotSlave(Fmi2Slave):
             return
         self._initialized = True
         self._failed = None
+        self._after_initialization()
+
+    def _after_initialization(self):
         self._outputs_dirty = True
         self._feedthrough = any(self._output_deps.values())
         out = getattr(self, "out", None)
-        self._good_out = [out.copy()] if isinstance(out, np.ndarray) and self._feedthrough else None
+        self._good_out = out.tolist() if isinstance(out, np.ndarray) and self._feedthrough else None
 
     # FMU parameter names of the pure models' indexed fields: {field: [name of index 0, ...]}
     def _field_aliases(self) -> Dict[str, Sequence[str]]:
@@ -327,27 +344,6 @@ class SpaceRobotSlave(Fmi2Slave):
             return f"{aliases[m.group(1)][0]}={message[m.end():]}"
         return message
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._failed is not None:
-            what = "refused" if not self._initialized else "after an earlier failure"
-            self.log(f"{self.instance_name}: doStep {what} ({self._failed})", Fmi2Status.error)
-            return False
-        try:
-            if not (step_size > 0.0 and math.isfinite(step_size)):
-                raise StepFailure(f"communication step size {step_size!r} at t={current_time}: must be > 0 and finite")
-            self._check_inputs(current_time)
-            self._step(current_time, step_size)
-            self.time = current_time + step_size
-            self._outputs_dirty = True
-            return True
-        except StepFailure as exc:
-            self._failed = str(exc)
-        except Exception as exc:  # an unexpected bug: keep the host alive, say where
-            self._failed = f"{type(exc).__name__}: {exc} at t={current_time}"
-            self.log(traceback.format_exc(), Fmi2Status.error)
-        self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
-        return False
-
     def _input_summary(self, limit: int = 6) -> str:
         items = [f"{n}={self.u[i]:.3g}" for i, n in enumerate(self._inputs)]
         return ", ".join(items[:limit]) + (", ..." if len(items) > limit else "")
@@ -356,11 +352,6 @@ class SpaceRobotSlave(Fmi2Slave):
         if self._nonfinite_inputs and not np.isfinite(self.u).all():
             bad = [f"{n}={float(self.u[i])!r}" for i, n in enumerate(self._inputs) if not np.isfinite(self.u[i])]
             raise StepFailure(f"input {', '.join(bad)} at t={t}: inputs must be finite")
-
-    def _vr(self, name: str) -> int:
-        if not hasattr(self, "_vr_cache"):
-            self._vr_cache = {v.name: vr for vr, v in self.vars.items()}
-        return self._vr_cache[name]
 
     def _refresh_outputs(self):
         """Direct feedthrough, computed on read: after inputs are set, the outputs are those of
@@ -377,8 +368,9 @@ class SpaceRobotSlave(Fmi2Slave):
                              f"{self._fmu_parameter_message(str(exc))}", Fmi2Status.warning)
                     try:
                         self._reset_state()     # states from their start values if these are valid
-                    except Exception:
-                        pass
+                    except Exception as exc2:
+                        self.log(f"{self.instance_name}: start values not usable either: {exc2}",
+                                 Fmi2Status.warning)
                 self._outputs_dirty = True
             if self._outputs_dirty and not self._preview_broken:
                 self._outputs_dirty = False
@@ -388,28 +380,28 @@ class SpaceRobotSlave(Fmi2Slave):
                     self._compute_outputs()
                 except Exception as exc:
                     self.log(f"{self.instance_name}: outputs not computable yet: {exc}", Fmi2Status.warning)
-        elif self._outputs_dirty and self._failed is None:
-            try:
-                if self._feedthrough:   # inputs used here (states, e.g. the plant's, use them in doStep only)
-                    self._check_inputs(self.time)     # outputs keep their last value, never NaN
-                self._compute_outputs()
-                if self._good_out is not None:
-                    out = self.out
-                    total = out.sum()
-                    if total - total != 0.0 and not np.isfinite(out).all():    # (a sum may overflow)
-                        bad = int(np.argmax(~np.isfinite(out)))
-                        value = out[bad]
-                        out[:] = self._good_out[0]
-                        raise StepFailure(f"output {list(self._output_deps)[bad]}={float(value)!r} at t={self.time}: not "
-                                          f"finite (inputs {self._input_summary()}); outputs kept at their last values")
-                    self._good_out[0][:] = out
-            except StepFailure as exc:
-                self._failed = str(exc)
-                self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
-            except Exception as exc:   # keep the host alive: logged, and the next doStep fails
-                self._failed = f"computing outputs at t={self.time}: {type(exc).__name__}: {exc}"
-                self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
-            self._outputs_dirty = False
+            return
+        self._outputs_dirty = False
+        if self._failed is not None or not self._feedthrough:
+            return                  # states are outputs (the plant): nothing to compute on read
+        try:
+            if self._nonfinite_inputs:
+                self._check_inputs(self.time)     # outputs keep their last value, never NaN
+            self._compute_outputs()
+            values = self.out.tolist()
+            total = sum(values)
+            if total - total != 0.0 and not all(map(math.isfinite, values)):    # (a sum may overflow)
+                bad = next(i for i, v in enumerate(values) if not math.isfinite(v))
+                self.out[:] = self._good_out
+                raise StepFailure(f"output {list(self._output_deps)[bad]}={values[bad]!r} at t={self.time}: not "
+                                  f"finite (inputs {self._input_summary()}); outputs kept at their last values")
+            self._good_out = values
+        except StepFailure as exc:
+            self._failed = str(exc)
+            self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
+        except Exception as exc:   # keep the host alive: logged, and the next doStep fails
+            self._failed = f"computing outputs at t={self.time}: {type(exc).__name__}: {exc}"
+            self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
 
     # hooks
     def _build(self):
@@ -417,7 +409,8 @@ class SpaceRobotSlave(Fmi2Slave):
         raise NotImplementedError
 
     def _reset_state(self):
-        """Set the internal state to its initial value from the parameters."""
+        """Set the internal state to its initial value from the parameters (in place: the
+        compiled kernels hold pointers to the state arrays)."""
         raise NotImplementedError
 
     def _step(self, t: float, h: float):
@@ -441,15 +434,20 @@ class SpaceRobotSlave(Fmi2Slave):
             self.log(f"{self.instance_name}: fmi2SetFMUstate: {state.reason}", Fmi2Status.error)
             raise ValueError(state.reason)
         for name, value in copy.deepcopy(state).items():
-            setattr(self, name, value)
+            current = getattr(self, name, None)
+            if (isinstance(current, np.ndarray) and isinstance(value, np.ndarray)
+                    and current.shape == value.shape and current.dtype == value.dtype):
+                current[...] = value        # in place: kernels hold pointers to these arrays
+            else:
+                setattr(self, name, value)
         self._nonfinite_inputs = {i for i in range(len(self._inputs)) if not math.isfinite(self.u[i])}
-        self._feedthrough = any(self._output_deps.values())
-        if self._initialized and self._good_out is None:
-            out = getattr(self, "out", None)
-            self._good_out = [out.copy()] if isinstance(out, np.ndarray) and self._feedthrough else None
         if self._initialized:
             self._build()       # derived objects follow the restored parameters
             self._after_restore()
+            self._feedthrough = any(self._output_deps.values())
+            if self._good_out is None and self._feedthrough:
+                self._good_out = self.out.tolist()
+        self._preview_valid = False
         self._outputs_dirty = True
 
     @staticmethod
@@ -467,8 +465,8 @@ class SpaceRobotSlave(Fmi2Slave):
         return value
 
 
-# The entry points SpaceRobotSlave defines or inherits from Fmi2Slave (get_real, set_real, ...);
-# subclasses' own overrides are wrapped by __init_subclass__.
+# The entry points SpaceRobotSlave inherits from Fmi2Slave (get_integer, set_boolean, ...) and
+# defines without inline bookkeeping; subclasses' own overrides are wrapped by __init_subclass__.
 for _name in FMI_ENTRY_POINTS:
-    setattr(SpaceRobotSlave, _name, _fmi_entry(getattr(SpaceRobotSlave, _name)))
+    setattr(SpaceRobotSlave, _name, fmi_entry(getattr(SpaceRobotSlave, _name)))
 del _name

@@ -4,14 +4,18 @@ Inputs tau0..taun (N m); outputs the state q, dq, xi, dxi, chi, dchi (no direct 
 plus the total energy and the angular momentum about the centre of mass, for validation.
 Parameters: every Table 1 plant value, optional hubs and modal damping, the initial state, and
 the integrator's substep fraction. `doStep` integrates Eq. 8 with the torques held (RK4 with a
-substep from the highest natural frequency, plant/integrator.py).
+substep from the highest natural frequency, plant/integrator.py), in one call of the compiled
+kernel (plant/kernel.c) when the FMU carries one for this platform (`compiled_kernels`), else
+with the numpy model.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from pythonfmu.enums import Fmi2Status
+
 from fmus.base import SpaceRobotSlave, StepFailure
-from plant import table1
+from plant import compiled, native, table1
 from plant.integrator import SUBSTEP_FRACTION, PlantIntegrator
 from plant.model import SpaceRobotModel
 from plant.parameters import ParameterError, PlantParameters, StateLayout
@@ -37,7 +41,10 @@ class SpaceRobotPlant(SpaceRobotSlave):
         self.layout = lay = StateLayout(defaults.modes)
         n = defaults.n_links
         self.u = np.zeros(lay.n_q)
-        self.y = np.zeros(2 * lay.n)
+        self.y = np.zeros(2 * lay.n)            # [x; x'], updated in place
+        self._scratch = np.zeros(2 * lay.n)
+        self._bound = np.zeros(2 * lay.n)
+        self._kernel = None
 
         P = self.add_parameter
         P("l0", defaults.l0, "m", "Distance O0-O1, base centre to joint 1, at chi = 0")
@@ -57,6 +64,9 @@ class SpaceRobotPlant(SpaceRobotSlave):
           "Largest |xi| (|chi|) as a fraction of its link length (l0): beyond, doStep fails")
         P("substep_fraction", SUBSTEP_FRACTION, "1",
           "Integrator substep times the highest natural frequency (RK4; see plant/integrator.py for its error table)")
+        self.add_switch("compiled_kernels", compiled.library()[0] is not None,
+                        "Integrate with the compiled kernel this FMU carries (start value true: it carries one for "
+                        "the platform it was built on); false: the numpy reference path", kind="boolean")
 
         names = lay.names()
         self._init_names = []
@@ -72,18 +82,18 @@ class SpaceRobotPlant(SpaceRobotSlave):
             P(f"d{name}_start", 0.0, unit, f"Initial value of d{name}/dt")
             self._init_names.append(f"d{name}_start")
 
-        for i in range(lay.n_q):
-            self.add_input(f"tau{i}", "N.m", f"Torque on q{i} ({'base' if i == 0 else f'joint {i}'}, Eq. 8)", index=i)
+        self.add_inputs([(f"tau{i}", "N.m", f"Torque on q{i} ({'base' if i == 0 else f'joint {i}'}, Eq. 8)")
+                         for i in range(lay.n_q)])
 
         N = lay.n
         for k, name in enumerate(names):
             unit = "rad" if k < lay.n_q else "m"
-            self.add_output(name, unit, f"Generalized coordinate {name}",
-                            getter=lambda k=k: self.y[k], initial_depends_on=[self._init_names[k]])
+            self.add_output(name, unit, f"Generalized coordinate {name}", array="y", index=k,
+                            initial_depends_on=[self._init_names[k]])
         for k, name in enumerate(names):
             unit = "rad/s" if k < lay.n_q else "m/s"
-            self.add_output(f"d{name}", unit, f"Time derivative of {name}",
-                            getter=lambda k=k: self.y[N + k], initial_depends_on=[self._init_names[N + k]])
+            self.add_output(f"d{name}", unit, f"Time derivative of {name}", array="y", index=N + k,
+                            initial_depends_on=[self._init_names[N + k]])
         self.add_output("energy", "J", "Total energy T + U (Eqs. 6-7)", getter=self._energy)
         self.add_output("angular_momentum", "kg.m2/s", "Angular momentum about the system centre of mass",
                         getter=self._momentum)
@@ -121,22 +131,50 @@ class SpaceRobotPlant(SpaceRobotSlave):
             bound[lay.xi_of_link(i)] = self.deflection_limit * params.lengths[i - 1]
         bound[lay.chi] = self.deflection_limit * params.l0
         self._deflection_bound = bound[lay.n_q:]
+        # one bound per state for the kernel's check: the deflection bounds on xi, chi, else the
+        # divergence limit (the failure message is then worked out by `_check_state`)
+        self._bound[:] = DIVERGENCE_LIMIT
+        self._bound[lay.n_q:lay.n] = np.minimum(self._deflection_bound, DIVERGENCE_LIMIT)
         self.integrator = PlantIntegrator(self.model, x_ref=np.where(np.arange(x0.size) < self.layout.n_q, x0, 0.0),
-                                          substep_fraction=self.substep_fraction)
+                                          substep_fraction=self.substep_fraction,
+                                          compiled=None if self.compiled_kernels else False)
+        kernel = self.integrator.kernel
+        if self.compiled_kernels and kernel is None:
+            self.log(f"{self.instance_name}: {self.integrator.kernel_note}", Fmi2Status.warning)
+        self._kernel = None if kernel is None else (
+            kernel._rk4_step, kernel._sp, self.y.ctypes.data, self.u.ctypes.data, self._bound.ctypes.data,
+            self._scratch.ctypes.data)
 
     def _reset_state(self):
-        self.y = np.array([getattr(self, n) for n in self._init_names], dtype=float)
+        self.y[:] = [getattr(self, n) for n in self._init_names]
 
     def _step(self, t, h):
+        if self._kernel is not None:        # one compiled call: RK4 substeps and the state checks
+            step, sp, py, pu, pbound, pscratch = self._kernel
+            info = step(sp, py, pu, h, self.integrator.substeps(h), pbound, pscratch)
+            if info == 0:
+                return
+            if info > 0:
+                self._diverged_within(t, h, f"mass matrix not positive definite (Cholesky pivot {info - 1})")
+            self._check_state(self._scratch, t, h)
+            self._diverged_within(t, h, f"state {-info - 1} at its bound")   # (only at equality)
         try:
             with np.errstate(all="ignore"):     # a diverging step is reported below, not warned about
-                y = self.integrator.step(self.y, self.u, h)
+                y = self.integrator.step_numpy(self.y, self.u, h)
         except (np.linalg.LinAlgError, ArithmeticError, ValueError) as exc:
             # the state blew up within the step (e.g. the mass matrix lost definiteness)
-            why = str(exc).split(" at x=")[0].splitlines()[0] if str(exc) else type(exc).__name__
-            raise StepFailure(f"plant state diverged between t={t} and t={t + h} ({why}) under the torques "
-                              f"{self._input_summary()} (communication step {h} too large for the closed "
-                              f"loop, or torques beyond any actuator?)") from None
+            self._diverged_within(t, h, str(exc).split(" at x=")[0].splitlines()[0] if str(exc) else type(exc).__name__)
+        self._check_state(y, t, h)
+        self.y[:] = y
+
+    def _diverged_within(self, t, h, why):
+        raise StepFailure(f"plant state diverged between t={t} and t={t + h} ({why}) under the torques "
+                          f"{self._input_summary()} (communication step {h} too large for the closed "
+                          f"loop, or torques beyond any actuator?)")
+
+    def _check_state(self, y, t, h):
+        """Raise StepFailure naming the first state beyond the divergence limit or the first
+        deflection beyond the small-deflection bound."""
         if not np.all(np.abs(y) < DIVERGENCE_LIMIT):
             bad = int(np.argmax(~(np.abs(y) < DIVERGENCE_LIMIT)))
             names = self.layout.names()
@@ -150,7 +188,6 @@ class SpaceRobotPlant(SpaceRobotSlave):
             raise StepFailure(f"{name}={y[self.layout.n_q + j]:.4g} m at t={t + h:.9g}: beyond the small-deflection "
                               f"bound {self._deflection_bound[j]:.3g} m (deflection_limit x length); the closed "
                               f"loop has diverged (communication step {h} too large?)")
-        self.y = y
 
     def _energy(self):
         N = self.layout.n

@@ -35,7 +35,7 @@ class Reference(SpaceRobotSlave):
         for k, (prefix, unit, what) in enumerate([("qd", "rad", "Desired"), ("dqd", "rad/s", "Desired rate of"),
                                                   ("ddqd", "rad/s2", "Desired acceleration of")]):
             for i in range(n1):
-                self.add_output(f"{prefix}{i}", unit, f"{what} q{i}", getter=lambda j=k * n1 + i: self.out[j])
+                self.add_output(f"{prefix}{i}", unit, f"{what} q{i}", array="out", index=k * n1 + i)
 
     def _build(self):
         n1 = self.N_Q
@@ -55,7 +55,8 @@ class Reference(SpaceRobotSlave):
 
     def _step(self, t, h):
         self.time = t + h
-        self._evaluate()
+        if self.reference.params.profile != "constant":     # a set-point's outputs never change
+            self._evaluate()
 
     def _set_fmu_state(self, state):
         super()._set_fmu_state(state)

@@ -5,13 +5,18 @@ Inputs q, dq (plant) and qd, dqd (reference); outputs tau_c (Eq. 34, the command
 zone), direct feedthrough. Internal state v2d, W_hat, mu_hat, integrated over each step with the
 inputs held by the exact solution of Eqs. 26, 35, 36 (valid for any step size). The state is
 initialized (v2d(0) = v2~(0), Eq. 26) from the inputs at the first communication point.
-`use_approximator` false gives the paper's DSC-woAFA baseline.
+`use_approximator` false gives the paper's DSC-woAFA baseline. Output and update run in the
+compiled kernel (controllers/kernel.c) when the FMU carries one (`compiled_kernels`), else in
+numpy.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from pythonfmu.enums import Fmi2Status
+
 from controllers import chosen_values as cv
+from controllers import compiled
 from controllers.dsc import (SlowController as SlowControllerModel, SlowControllerParameters,
                              evenly_spaced_centres, nominal_plant_parameters)
 from fmus.base import SpaceRobotSlave, StepFailure
@@ -30,8 +35,10 @@ class SlowController(SpaceRobotSlave):
         d = SlowControllerParameters()
         self.u = np.zeros(4 * n1)
         self.out = np.zeros(n1)
-        self.x = None
+        self.x = np.zeros(0)            # [v2d, W_hat, mu_hat], sized by _build, updated in place
+        self._scratch = np.zeros(0)
         self._started = False
+        self._kernel = None
         P = self.add_parameter
         P("c1", d.c1, "1/s", "First surface gain c1 (Eq. 25, Table 1)")
         P("c2", d.c2, "N.m.s", "Second surface gain c2 (Eq. 34, Table 1; N m per rad/s)")
@@ -48,6 +55,9 @@ class SlowController(SpaceRobotSlave):
         P("fuzzy_width", cv.FUZZY_WIDTH, "1", "Width b of every Gaussian membership (Eq. 31)")
         P("nominal_mass_factor", cv.NOMINAL_MASS_FACTOR, "1", "Nominal/true ratio of m0 and rho in M_ss_hat")
         P("nominal_inertia_factor", cv.NOMINAL_INERTIA_FACTOR, "1", "Nominal/true ratio of J0 in M_ss_hat")
+        self.add_switch("compiled_kernels", compiled.library()[0] is not None,
+                        "Compute with the compiled kernel this FMU carries (start value true: it carries one for "
+                        "the platform it was built on); false: the numpy reference path", kind="boolean")
         names = [(f"q{i}", "rad", f"Measured q{i}") for i in range(n1)]
         names += [(f"dq{i}", "rad/s", f"Measured dq{i}/dt") for i in range(n1)]
         names += [(f"qd{i}", "rad", f"Desired q{i}") for i in range(n1)]
@@ -55,7 +65,7 @@ class SlowController(SpaceRobotSlave):
         deps = self.add_inputs(names)
         for i in range(n1):
             self.add_output(f"tau_c{i}", "N.m", f"Slow command for q{i} before the dead zone (Eq. 34)",
-                            getter=lambda i=i: self.out[i], depends_on=deps)
+                            array="out", index=i, depends_on=deps)
 
     def _field_aliases(self):
         return {"fuzzy_widths": ["fuzzy_width"]}
@@ -75,9 +85,21 @@ class SlowController(SpaceRobotSlave):
             lambda2=self.lambda2, n_rules=self.n_rules, fuzzy_centres=centres, fuzzy_widths=self.fuzzy_width,
             use_approximator=self.use_approximator, nominal_plant=nominal)
         self.controller = SlowControllerModel(self.params)
+        n = self.controller.n_state
+        if self.x.shape != (n,):
+            self.x = np.zeros(n)
+            self._scratch = np.zeros(n)
+        self._kernel = None
+        if self.compiled_kernels:
+            lib, why = compiled.library()
+            if lib is None:
+                self.log(f"{self.instance_name}: {why}", Fmi2Status.warning)
+            else:
+                self._kernel = compiled.CompiledSlowController(self.controller, lib).bind(
+                    self.x, self.u, self.out, self._scratch)
 
     def _reset_state(self):
-        self.x = None
+        self.x[:] = 0.0
         self._started = False
 
     def _signals(self):
@@ -87,7 +109,7 @@ class SlowController(SpaceRobotSlave):
 
     def _start(self):
         if not self._started:
-            self.x = self.controller.initial_state(*self._signals())
+            self.x[:] = self.controller.initial_state(*self._signals())
             self._started = True
 
     def _compute_outputs(self):
@@ -101,15 +123,25 @@ class SlowController(SpaceRobotSlave):
             self.out[:] = self.controller.output(x, *self._signals())
             return
         self._start()
-        self.out[:] = self.controller.output(self.x, *self._signals())
+        if self._kernel is not None:
+            self._kernel[0]()
+        else:
+            self.out[:] = self.controller.output(self.x, *self._signals())
 
     def _step(self, t, h):
         self._start()
+        if self._kernel is not None:
+            bad = self._kernel[1](h) - 1            # the state stays at its last finite value
+            if bad >= 0:
+                self._not_finite(self._scratch, bad, t + h)
+            return
         x = self.controller.update(self.x, *self._signals(), h)
-        if not np.isfinite(x).all():        # the state stays at its last finite value
-            bad = int(np.argmax(~np.isfinite(x)))
-            n1, g = self.N_Q, self.controller.n_rules
-            what = "v2d" if bad < n1 else ("W_hat" if bad < n1 + g * n1 else "mu_hat")
-            raise StepFailure(f"controller state {what} (entry {bad}) = {float(x[bad])!r} at t={t + h}: not finite "
-                              f"(inputs {self._input_summary()})")
-        self.x = x
+        if not np.isfinite(x).all():
+            self._not_finite(x, int(np.argmax(~np.isfinite(x))), t + h)
+        self.x[:] = x
+
+    def _not_finite(self, x, bad, t):
+        n1, g = self.N_Q, self.controller.n_rules
+        what = "v2d" if bad < n1 else ("W_hat" if bad < n1 + g * n1 else "mu_hat")
+        raise StepFailure(f"controller state {what} (entry {bad}) = {float(x[bad])!r} at t={t}: not finite "
+                          f"(inputs {self._input_summary()})")

@@ -71,8 +71,8 @@ def test_model_description(plant_fmu):
         assert out.dependencies == []
     assert {u.variable.name for u in md.initialUnknowns} == {v.name for v in md.modelVariables
                                                             if v.causality == "output"}
-    for v in md.modelVariables:
-        assert v.unit is not None and v.description, v.name
+    for v in md.modelVariables:              # (FMI 2.0 gives units to Reals only)
+        assert v.description and (v.type != "Real" or v.unit is not None), v.name
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
     # Every Table 1 plant value is a parameter with that default.
     for name, value in [("l0", table1.L0), ("l1", 1.5), ("l2", 1.0), ("m0", table1.M0), ("J0", table1.J0),
