@@ -267,10 +267,10 @@ def main(argv=None):
     p.set_defaults(func=cmd_ssd)
 
     args = parser.parse_args(argv)
-    from .system import SystemError_
+    from .system import SystemSpecError
     try:
         args.func(args)
-    except (SystemError_, KeyError, FileNotFoundError, ValueError) as exc:
+    except (SystemSpecError, KeyError, FileNotFoundError, ValueError) as exc:
         # bad input (an unknown scenario, a missing or unreadable .ssp, a malformed --set):
         # one line naming it, no traceback
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc

@@ -1,24 +1,26 @@
 """A fixed-step co-simulation master on fmpy's FMU2Slave (FMPy itself runs one FMU at a time).
 
-The loop reads top to bottom, like FMPy's simulateCS:
+`CoSimulation(spec, step, stop_time).run()` reads top to bottom, like FMPy's simulateCS:
 
-    instantiate every FMU, apply parameters, initialize
-    for k = 0 .. n-1:   t = start + k h  (time from an integer count, never accumulated)
-        Gauss-Seidel: in dependency order, set each FMU's inputs from the outputs already
-                      computed at t and read its outputs (direct feedthrough: tau(t_k) is
-                      made from y(t_k) with no extra delay);
-        Jacobi:       read every output (feedthrough outputs from the inputs of t_{k-1}),
-                      then set every input: each feedthrough link is delayed by one step
-                      (at t0 the chain is resolved as in Gauss-Seidel: consistent initial values);
-        record every `decimation`-th point; doStep every FMU over [t, t + h]
-    terminate and free every FMU (also on error)
+    load        read every model description, check the system, order the FMUs
+    layout      one buffer of exchanged values; per FMU its value references and pointers
+    initialize  instantiate, apply parameters, initialize (a refused parameter stops here)
+    loop        for k = 0 .. n:  t = start + k h  (time from an integer count, never summed)
+                  exchange   Gauss-Seidel: outputs without feedthrough first, then the
+                             direct-feedthrough chain in dependency order (tau(t_k) is made from
+                             y(t_k) with no delay), then the remaining inputs;
+                             Jacobi: every output (feedthrough ones from the inputs of t_k-1),
+                             then every input: each feedthrough link is delayed one step (at t_0
+                             the chain is resolved as in Gauss-Seidel: consistent initial values)
+                  record     every `decimation`-th point
+                  doStep     every FMU over [t, t + h]
+    free        terminate and free every FMU (also on error)
 
-Values are resolved to value references once; each step does one batched fmi2SetReal and one
-fmi2GetReal per FMU into preallocated numpy buffers, through fmpy's raw ctypes functions (no
-per-step list building or lookups). Only the outputs that feed a connection are read every step;
-outputs that are only recorded are read at recording steps (every `decimation`-th). An FMU
-failure stops the run with a message naming the instance, the FMI function, its status and the
-time; the results up to there are kept.
+Each FMU's exchanged outputs are read by one fmi2GetReal straight into its block of the value
+buffer, and its inputs gathered from it by one numpy `take` and set by one fmi2SetReal, through
+fmpy's raw ctypes functions; outputs that are only recorded are read at recording steps. A
+failing FMI call stops the run with an `FmuCallError` naming the instance, the function, its
+status and the time (and the FMU's last log line); the results up to there are kept.
 """
 from __future__ import annotations
 
@@ -32,28 +34,33 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
-    fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
-from fmpy import calloc, free
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-from .system import SystemSpec
+from .system import SystemSpec, SystemSpecError
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
 
 class CoSimulationError(RuntimeError):
-    """A run that could not go on; `results` holds what was computed up to there."""
+    """A run that could not go on. `results` holds what was computed up to there; `instance`,
+    `function`, `status` and `time` say where, when they apply (else None)."""
 
-    def __init__(self, message: str, results: Optional["Results"] = None):
+    def __init__(self, message: str, results: Optional["Results"] = None, *, instance: Optional[str] = None,
+                 function: Optional[str] = None, status: Optional[int] = None, time: Optional[float] = None):
         super().__init__(message)
         self.results = results
+        self.instance, self.function, self.status, self.time = instance, function, status, time
 
 
 class ConfigurationError(CoSimulationError, ValueError):
-    """A run refused before it starts (bad step, stop time, algorithm, decimation): a ValueError
-    as before, and a CoSimulationError, so that callers reporting those print one line."""
+    """A run refused before it starts (bad step, stop time, algorithm, decimation, system)."""
+
+
+class FmuCallError(CoSimulationError):
+    """An FMI call returned Discard, Error or Fatal (or a refusal was logged)."""
 
 
 @dataclass
@@ -107,8 +114,16 @@ class _Logger:
         return ""
 
 
+def _vr_array(vrs):
+    return (ctypes.c_uint * max(1, len(vrs)))(*vrs)
+
+
+def _ptr(array: np.ndarray, offset: int = 0):
+    return ctypes.cast(array.ctypes.data + 8 * offset, ctypes.POINTER(ctypes.c_double))
+
+
 class _Instance:
-    """One FMU instance with its batched value references and buffers."""
+    """One FMU instance: its model description, the slave, and its exchange plan."""
 
     def __init__(self, name: str, path: str, logger: _Logger):
         self.name = name
@@ -136,10 +151,8 @@ class _Instance:
         categories = [c.name for c in self.md.logCategories if c.name.startswith("logStatus")]
         self.slave.setDebugLogging(True, categories)
         f = self.slave._functions
-        self._set = f["fmi2SetReal"]
-        self._get = f["fmi2GetReal"]
-        self._step = f["fmi2DoStep"]
-        self._component = self.slave.component
+        self.fmi2SetReal, self.fmi2GetReal, self.fmi2DoStep = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
+        self.component = self.slave.component
 
     def vr(self, name: str) -> int:
         try:
@@ -147,40 +160,18 @@ class _Instance:
         except KeyError:
             raise KeyError(f"{self.name}: no variable {name!r} in {self.path}") from None
 
-    def prepare_io(self, inputs: Sequence[str], outputs: Sequence[str], record_only: Sequence[str] = ()):
-        """Batched value references and buffers: `outputs` are read every step (they feed
-        connections), `record_only` only at recording steps (e.g. the plant's energy)."""
-        self.in_names, self.out_names, self.rec_names = list(inputs), list(outputs), list(record_only)
-        self.in_vr, self.in_buf, self.in_ptr, self.n_in = self._buffers(inputs)
-        self.out_vr, self.out_buf, self.out_ptr, self.n_out = self._buffers(outputs)
-        self.rec_vr, self.rec_buf, self.rec_ptr, self.n_rec = self._buffers(record_only)
-
-    def _buffers(self, names):
-        vr = (ctypes.c_uint * max(1, len(names)))(*[self.vr(n) for n in names])
-        buf = np.zeros(max(1, len(names)))
-        return vr, buf, buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), len(names)
-
     def free(self):
         try:
             if self.instantiated:
                 if not self.fatal:      # after fmi2Fatal only fmi2FreeInstance is allowed
                     try:
                         self.slave.terminate()
-                    except Exception:
-                        pass
+                    except Exception as exc:
+                        print(f"note: {self.name}: fmi2Terminate failed ({exc})", file=sys.stderr)
                 self.slave.freeInstance()
         finally:
             self.instantiated = False
             shutil.rmtree(self.unzip, ignore_errors=True)
-
-
-def _call(inst: _Instance, what: str, status: int, t: float, logger: _Logger, ok=(0, 1)):
-    if status not in ok:
-        if status == 4:
-            inst.fatal = True
-        detail = logger.last_error(inst.name)
-        raise CoSimulationError(f"{inst.name}: {what} returned {STATUS.get(status, status)} at t={t:.9g}"
-                                + (f": {detail}" if detail else ""))
 
 
 def execution_order(spec: SystemSpec, instances: Dict[str, _Instance]) -> List[str]:
@@ -204,7 +195,7 @@ def execution_order(spec: SystemSpec, instances: Dict[str, _Instance]) -> List[s
             return
         if state.get(n) == "active":
             cycle = path[path.index(n):] + [n]
-            raise CoSimulationError("cycle of direct feedthrough between FMUs: " + " -> ".join(cycle))
+            raise ConfigurationError("cycle of direct feedthrough between FMUs: " + " -> ".join(cycle))
         state[n] = "active"
         for m in sorted(upstream[n]):
             visit(m, path + [n])
@@ -215,6 +206,76 @@ def execution_order(spec: SystemSpec, instances: Dict[str, _Instance]) -> List[s
         if instances[n].feedthrough:
             visit(n, [])
     return [n for n in spec.components if not instances[n].feedthrough] + order
+
+
+@dataclass
+class _Io:
+    """One FMU's exchange, resolved to raw FMI arguments: its exchanged outputs are read into
+    values[out_at:out_at + n_out], its record-only outputs into values[rec_at:...], its inputs
+    gathered from values[sources]."""
+
+    inst: _Instance
+    in_vr: object
+    n_in: int
+    in_buf: np.ndarray
+    in_ptr: object
+    sources: np.ndarray
+    out_vr: object
+    n_out: int
+    out_ptr: object
+    rec_vr: object
+    n_rec: int
+    rec_ptr: object
+
+
+class _Layout:
+    """Where every exchanged and recorded value lives, and the recording arrays."""
+
+    def __init__(self, spec: SystemSpec, instances: Dict[str, _Instance], order: Sequence[str],
+                 record: Optional[Sequence[str]], n_rows: int):
+        all_outputs = {(n, var) for n in order for var in instances[n].outputs}
+        if record is None:
+            record = sorted(all_outputs, key=lambda r: (order.index(r[0]), instances[r[0]].outputs.index(r[1])))
+        else:
+            record = [tuple(r.split(".", 1)) for r in record]
+        for r in record:
+            if r not in all_outputs:
+                raise ConfigurationError(f"cannot record {'.'.join(r)}: not an output of the system")
+        exchanged = {(c.src, c.src_var) for c in spec.connections}
+        recorded = set(record)
+        index: Dict[Tuple[str, str], int] = {}
+        blocks = {}
+        for n in order:                     # each FMU's outputs contiguous: [exchanged..., record-only...]
+            outs = instances[n].outputs
+            ex = [v for v in outs if (n, v) in exchanged]
+            ro = [v for v in outs if (n, v) in recorded and (n, v) not in exchanged]
+            blocks[n] = (ex, len(index), ro, len(index) + len(ex))
+            for v in ex + ro:
+                index[(n, v)] = len(index)
+        self.values = np.zeros(max(1, len(index)))
+        self.io: Dict[str, _Io] = {}
+        for n in order:
+            inst = instances[n]
+            ex, out_at, ro, rec_at = blocks[n]
+            conns = [c for c in spec.connections if c.dst == n]
+            in_buf = np.zeros(max(1, len(conns)))
+            self.io[n] = _Io(inst, _vr_array([inst.vr(c.dst_var) for c in conns]), len(conns), in_buf, _ptr(in_buf),
+                             np.array([index[(c.src, c.src_var)] for c in conns], dtype=int),
+                             _vr_array([inst.vr(v) for v in ex]), len(ex), _ptr(self.values, out_at),
+                             _vr_array([inst.vr(v) for v in ro]), len(ro), _ptr(self.values, rec_at))
+        self.record_index = np.array([index[r] for r in record], dtype=int)
+        self.times = np.empty(n_rows)
+        self.data = np.empty((n_rows, len(record)))
+        self.n_rows = 0
+        self.names = [".".join(r) for r in record]
+
+    def results(self) -> Results:
+        return Results(self.names, self.times[:self.n_rows], self.data[:self.n_rows])
+
+    def record(self, t: float):
+        self.times[self.n_rows] = t
+        np.take(self.values, self.record_index, out=self.data[self.n_rows])
+        self.n_rows += 1
 
 
 class CoSimulation:
@@ -231,155 +292,170 @@ class CoSimulation:
         self.n_steps = int(round(n))
         if self.n_steps < 1 or abs(n - self.n_steps) > 1e-9 * max(1.0, n):
             raise ConfigurationError(f"step {step!r} does not divide the time span [{start_time}, {stop_time}] "
-                             f"({n:.6g} steps): choose a step that does")
+                                     f"({n:.6g} steps): choose a step that does")
         if int(decimation) < 1:
             raise ConfigurationError(f"decimation={decimation!r}: must be >= 1")
         self.spec, self.step, self.start_time, self.stop_time = spec, float(step), float(start_time), float(stop_time)
         self.algorithm, self.record, self.decimation = algorithm, record, int(decimation)
         self.progress, self.quiet = progress, quiet
         self.timing: Dict[str, float] = {}
-
-    @staticmethod
-    def _read(inst: _Instance, off: int, roff: int, values: np.ndarray, recording: bool, t: float, logger):
-        """One fmi2GetReal of the exchanged outputs; at recording steps one more of the
-        record-only outputs."""
-        if inst.n_out:
-            _call(inst, "fmi2GetReal", inst._get(inst._component, inst.out_vr, inst.n_out, inst.out_ptr), t, logger)
-            values[off:off + inst.n_out] = inst.out_buf[: inst.n_out]
-        if recording and inst.n_rec:
-            _call(inst, "fmi2GetReal", inst._get(inst._component, inst.rec_vr, inst.n_rec, inst.rec_ptr), t, logger)
-            values[roff:roff + inst.n_rec] = inst.rec_buf[: inst.n_rec]
+        self.order: Optional[List[str]] = None
 
     def run(self) -> Results:
-        spec = self.spec
         logger = _Logger(quiet=self.quiet)
         instances: Dict[str, _Instance] = {}
-        results = None
-        t = self.start_time
+        layout = None
         wall0 = _time.perf_counter()
         try:
-            for name, path in spec.components.items():
-                instances[name] = _Instance(name, str(path), logger)
-            spec.check(instances)
-            order = execution_order(spec, instances)
-            self.order = order
-            # Outputs that feed a connection are read every step; outputs only recorded are
-            # read at recording steps; the others never. Each FMU's values sit contiguously in
-            # one global buffer: [exchanged..., record-only...].
-            all_outputs = {(n, var) for n in order for var in instances[n].outputs}
-            record = sorted(all_outputs, key=lambda r: (order.index(r[0]), instances[r[0]].outputs.index(r[1]))) \
-                if self.record is None else [tuple(r.split(".", 1)) for r in self.record]
-            for r in record:
-                if r not in all_outputs:
-                    raise CoSimulationError(f"cannot record {'.'.join(r)}: not an output of the system")
-            exchanged = {(c.src, c.src_var) for c in spec.connections}
-            recorded = set(record)
-            out_index: Dict[Tuple[str, str], int] = {}
-            offsets, rec_offsets = {}, {}
-            for n in order:
-                inst = instances[n]
-                ex = [v for v in inst.outputs if (n, v) in exchanged]
-                ro = [v for v in inst.outputs if (n, v) in recorded and (n, v) not in exchanged]
-                offsets[n] = len(out_index)
-                for v in ex:
-                    out_index[(n, v)] = len(out_index)
-                rec_offsets[n] = len(out_index)
-                for v in ro:
-                    out_index[(n, v)] = len(out_index)
-                conns = [c for c in spec.connections if c.dst == n]
-                inst.prepare_io([c.dst_var for c in conns], ex, ro)
-            values = np.zeros(len(out_index))
-            sources = {n: np.array([out_index[(c.src, c.src_var)] for c in spec.connections if c.dst == n], dtype=int)
-                       for n in order}
-            rec_idx = np.array([out_index[r] for r in record], dtype=int)
-            n_rec = self.n_steps // self.decimation + 1
-            times = np.empty(n_rec)
-            data = np.empty((n_rec, len(rec_idx)))
-            results = Results([".".join(r) for r in record], times[:0], data[:0])
-
-            # --- instantiate, parameters, initialize
-            for n in order:
-                inst = instances[n]
-                inst.instantiate()
-                inst.slave.setupExperiment(startTime=self.start_time)
-                inst.slave.enterInitializationMode()
-                params = spec.parameters.get(n, {})
-                reals = {k: v for k, v in params.items() if inst.vars[k].type == "Real"}
-                others = {k: v for k, v in params.items() if inst.vars[k].type != "Real"}
-                if reals:
-                    inst.slave.setReal([inst.vr(k) for k in reals], [float(v) for v in reals.values()])
-                for k, v in others.items():
-                    if inst.vars[k].type == "Integer":
-                        inst.slave.setInteger([inst.vr(k)], [int(v)])
-                    else:
-                        inst.slave.setBoolean([inst.vr(k)], [bool(v)])
-            for n in order:
-                errors = logger.n_errors.get(n, 0)
-                try:
-                    instances[n].slave.exitInitializationMode()
-                except Exception as exc:
-                    instances[n].fatal = getattr(exc, "status", None) == 4   # then only fmi2FreeInstance
-                    raise CoSimulationError(f"{n}: initialization failed: {logger.last_error(n) or exc}") from None
-                if logger.n_errors.get(n, 0) > errors:
-                    # our FMUs refuse invalid parameters by an error log (pythonfmu could only say fmi2Fatal)
-                    raise CoSimulationError(f"{n}: initialization failed: {logger.last_error(n)}")
-
-            # --- the loop
-            h, gs = self.step, self.algorithm == "gauss-seidel"
-            plan = [(instances[n], sources[n], offsets[n], rec_offsets[n]) for n in order]
-            k_rec = 0
-            t_io = t_step = 0.0
-            next_report = 0.1
-            for k in range(self.n_steps + 1):
-                t = self.start_time + k * h
-                t0 = _time.perf_counter()
-                recording = k % self.decimation == 0
-                if gs or k == 0:
-                    # (Jacobi too at t0: consistent initial values through the chain, so that no
-                    # FMU starts from the start values of unconnected inputs)
-                    # outputs known at t first (no feedthrough), then the algebraic chain in
-                    # dependency order, then the inputs of the FMUs without feedthrough
-                    for inst, src, off, roff in plan:
-                        if inst.feedthrough and inst.n_in:
-                            np.take(values, src, out=inst.in_buf[: inst.n_in])
-                            _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
-                        self._read(inst, off, roff, values, recording, t, logger)
-                    for inst, src, off, roff in plan:
-                        if not inst.feedthrough and inst.n_in:
-                            np.take(values, src, out=inst.in_buf[: inst.n_in])
-                            _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
-                else:
-                    for inst, src, off, roff in plan:
-                        self._read(inst, off, roff, values, recording, t, logger)
-                    for inst, src, off, roff in plan:
-                        if inst.n_in:
-                            np.take(values, src, out=inst.in_buf[: inst.n_in])
-                            _call(inst, "fmi2SetReal", inst._set(inst._component, inst.in_vr, inst.n_in, inst.in_ptr), t, logger)
-                if recording:
-                    times[k_rec] = t
-                    np.take(values, rec_idx, out=data[k_rec])
-                    k_rec += 1
-                    results.time, results.values = times[:k_rec], data[:k_rec]
-                if k == self.n_steps:
-                    break
-                t1 = _time.perf_counter()
-                for inst, _, _, _ in plan:
-                    _call(inst, "fmi2DoStep", inst._step(inst._component, t, h, 1), t, logger)
-                t2 = _time.perf_counter()
-                t_io += t1 - t0
-                t_step += t2 - t1
-                if self.progress and (k + 1) / self.n_steps >= next_report:
-                    print(f"  {100 * (k + 1) / self.n_steps:3.0f}%  t={t + h:.4g} s  "
-                          f"wall {_time.perf_counter() - wall0:.1f} s", file=sys.stderr, flush=True)
-                    next_report += 0.1
-            self.timing = {"exchange_s": t_io, "do_step_s": t_step, "steps": self.n_steps}
-            return results
+            instances = self._load(logger)
+            self.order = execution_order(self.spec, instances)
+            layout = _Layout(self.spec, instances, self.order, self.record, self.n_steps // self.decimation + 1)
+            self._initialize(instances, logger)
+            self._loop(layout, logger, wall0)
+            return layout.results()
         except CoSimulationError as exc:
-            exc.results = results
+            exc.results = layout.results() if layout is not None else None
             raise
+        except SystemSpecError as exc:
+            raise ConfigurationError(str(exc)) from None
         except Exception as exc:
-            raise CoSimulationError(f"co-simulation failed at t={t:.9g}: {type(exc).__name__}: {exc}", results) from exc
+            t = self.timing.get("t")
+            when = "before the run" if t is None else f"at t={t:.9g}"
+            raise CoSimulationError(f"co-simulation failed {when}: {type(exc).__name__}: {exc}",
+                                    layout.results() if layout is not None else None, time=t) from exc
         finally:
             for inst in instances.values():
                 inst.free()
             self.timing["wall_s"] = _time.perf_counter() - wall0
+
+    # ------------------------------------------------------------------ load, initialize
+    def _load(self, logger: _Logger) -> Dict[str, _Instance]:
+        instances = {}
+        try:
+            for name, path in self.spec.components.items():
+                instances[name] = _Instance(name, str(path), logger)
+            self.spec.check(instances)
+        except BaseException:
+            for inst in instances.values():
+                inst.free()
+            raise
+        return instances
+
+    def _initialize(self, instances: Dict[str, _Instance], logger: _Logger):
+        for n in self.order:
+            inst = instances[n]
+            inst.instantiate()
+            inst.slave.setupExperiment(startTime=self.start_time)
+            inst.slave.enterInitializationMode()
+            params = self.spec.parameters.get(n, {})
+            kinds = {k: inst.vars[k].type for k in params}
+            reals = {k: v for k, v in params.items() if kinds[k] == "Real"}
+            if reals:
+                inst.slave.setReal([inst.vr(k) for k in reals], [float(v) for v in reals.values()])
+            for k, v in params.items():
+                if kinds[k] == "Integer":
+                    inst.slave.setInteger([inst.vr(k)], [int(v)])
+                elif kinds[k] == "Boolean":
+                    inst.slave.setBoolean([inst.vr(k)], [bool(v)])
+        for n in self.order:
+            errors = logger.n_errors.get(n, 0)
+            try:
+                instances[n].slave.exitInitializationMode()
+            except Exception as exc:
+                status = getattr(exc, "status", None)
+                instances[n].fatal = status == 4   # then only fmi2FreeInstance
+                raise FmuCallError(f"{n}: initialization failed: {logger.last_error(n) or exc}", instance=n,
+                                   function="fmi2ExitInitializationMode", status=status,
+                                   time=self.start_time) from None
+            if logger.n_errors.get(n, 0) > errors:
+                # our FMUs refuse invalid parameters by an error log (pythonfmu could only say fmi2Fatal)
+                raise FmuCallError(f"{n}: initialization failed: {logger.last_error(n)}", instance=n,
+                                   function="fmi2ExitInitializationMode", status=3, time=self.start_time)
+
+    # ------------------------------------------------------------------ the loop
+    def _loop(self, layout: _Layout, logger: _Logger, wall0: float):
+        h, start, n_steps, dec = self.step, self.start_time, self.n_steps, self.decimation
+        io = [layout.io[n] for n in self.order]
+        values = layout.values
+        jacobi = self.algorithm == "jacobi"
+        t_exchange = t_step = 0.0
+        next_report = 0.1
+        t = start
+        try:
+            for k in range(n_steps + 1):
+                t = start + k * h
+                t0 = _time.perf_counter()
+                recording = k % dec == 0
+                if jacobi and k > 0:
+                    _exchange_jacobi(io, values, recording)
+                else:
+                    _exchange_gauss_seidel(io, values, recording)
+                if recording:
+                    layout.record(t)
+                if k == n_steps:
+                    break
+                t1 = _time.perf_counter()
+                for x in io:
+                    status = x.inst.fmi2DoStep(x.inst.component, t, h, 1)
+                    if status > 1:
+                        raise _CallFailed(x.inst, "fmi2DoStep", status)
+                t_exchange += t1 - t0
+                t_step += _time.perf_counter() - t1
+                if self.progress and (k + 1) / n_steps >= next_report:
+                    print(f"  {100 * (k + 1) / n_steps:3.0f}%  t={t + h:.4g} s  "
+                          f"wall {_time.perf_counter() - wall0:.1f} s", file=sys.stderr, flush=True)
+                    next_report += 0.1
+        except _CallFailed as failed:
+            inst = failed.inst
+            if failed.status == 4:
+                inst.fatal = True
+            detail = logger.last_error(inst.name)
+            raise FmuCallError(f"{inst.name}: {failed.function} returned {STATUS.get(failed.status, failed.status)} "
+                               f"at t={t:.9g}" + (f": {detail}" if detail else ""), instance=inst.name,
+                               function=failed.function, status=failed.status, time=t) from None
+        finally:
+            self.timing.update(exchange_s=t_exchange, do_step_s=t_step, steps=n_steps, t=t)
+
+
+class _CallFailed(Exception):
+    def __init__(self, inst: _Instance, function: str, status: int):
+        self.inst, self.function, self.status = inst, function, status
+
+
+def _set_inputs(x: _Io, values: np.ndarray):
+    np.take(values, x.sources, out=x.in_buf)
+    status = x.inst.fmi2SetReal(x.inst.component, x.in_vr, x.n_in, x.in_ptr)
+    if status > 1:
+        raise _CallFailed(x.inst, "fmi2SetReal", status)
+
+
+def _get_outputs(x: _Io, recording: bool):
+    if x.n_out:
+        status = x.inst.fmi2GetReal(x.inst.component, x.out_vr, x.n_out, x.out_ptr)
+        if status > 1:
+            raise _CallFailed(x.inst, "fmi2GetReal", status)
+    if recording and x.n_rec:
+        status = x.inst.fmi2GetReal(x.inst.component, x.rec_vr, x.n_rec, x.rec_ptr)
+        if status > 1:
+            raise _CallFailed(x.inst, "fmi2GetReal", status)
+
+
+def _exchange_gauss_seidel(io: Sequence[_Io], values: np.ndarray, recording: bool):
+    """Outputs known at t first (no feedthrough), then the algebraic chain in dependency order,
+    then the inputs of the FMUs without feedthrough."""
+    for x in io:
+        if x.inst.feedthrough and x.n_in:
+            _set_inputs(x, values)
+        _get_outputs(x, recording)
+    for x in io:
+        if not x.inst.feedthrough and x.n_in:
+            _set_inputs(x, values)
+
+
+def _exchange_jacobi(io: Sequence[_Io], values: np.ndarray, recording: bool):
+    """Every output from the state and the inputs set at the previous step, then every input."""
+    for x in io:
+        _get_outputs(x, recording)
+    for x in io:
+        if x.n_in:
+            _set_inputs(x, values)

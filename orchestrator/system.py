@@ -17,7 +17,7 @@ SSD_NS = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
           'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"')
 
 
-class SystemError_(ValueError):
+class SystemSpecError(ValueError):
     """An inconsistent system description: the message names the culprit."""
 
 
@@ -44,16 +44,16 @@ class SystemSpec:
         """Apply `instance.variable=value` overrides (numbers, true/false)."""
         for a in assignments:
             if "=" not in a or "." not in a.split("=", 1)[0]:
-                raise SystemError_(f"override {a!r}: expected instance.variable=value")
+                raise SystemSpecError(f"override {a!r}: expected instance.variable=value")
             key, value = a.split("=", 1)
             inst, var = key.split(".", 1)
             if inst not in self.components:
-                raise SystemError_(f"override {a!r}: no instance {inst!r} (instances: {', '.join(self.components)})")
+                raise SystemSpecError(f"override {a!r}: no instance {inst!r} (instances: {', '.join(self.components)})")
             v = value.strip().lower()
             try:
                 parsed = True if v == "true" else False if v == "false" else float(value)
             except ValueError:
-                raise SystemError_(f"override {a!r}: {value!r} is not a number, true or false") from None
+                raise SystemSpecError(f"override {a!r}: {value!r} is not a number, true or false") from None
             self.parameters.setdefault(inst, {})[var] = parsed
         return self
 
@@ -64,24 +64,24 @@ class SystemSpec:
             for var in self.parameters.get(name, {}):
                 v = inst.vars.get(var)
                 if v is None:
-                    raise SystemError_(f"parameter {name}.{var}: no such variable in {inst.path}")
+                    raise SystemSpecError(f"parameter {name}.{var}: no such variable in {inst.path}")
                 if v.causality != "parameter":
-                    raise SystemError_(f"parameter {name}.{var}: causality is {v.causality}, not parameter")
+                    raise SystemSpecError(f"parameter {name}.{var}: causality is {v.causality}, not parameter")
         seen = set()
         for c in self.connections:
             for end, comp, var, want in (("start", c.src, c.src_var, "output"), ("end", c.dst, c.dst_var, "input")):
                 if comp not in instances:
-                    raise SystemError_(f"connection {c}: no instance {comp!r}")
+                    raise SystemSpecError(f"connection {c}: no instance {comp!r}")
                 v = instances[comp].vars.get(var)
                 if v is None:
-                    raise SystemError_(f"connection {c}: {comp} has no variable {var!r}")
+                    raise SystemSpecError(f"connection {c}: {comp} has no variable {var!r}")
                 if v.causality != want:
-                    raise SystemError_(f"connection {c}: {comp}.{var} is {v.causality}, the {end} must be {want}")
+                    raise SystemSpecError(f"connection {c}: {comp}.{var} is {v.causality}, the {end} must be {want}")
             su, du = instances[c.src].vars[c.src_var].unit, instances[c.dst].vars[c.dst_var].unit
             if su != du:
-                raise SystemError_(f"connection {c}: unit mismatch {su!r} -> {du!r}")
+                raise SystemSpecError(f"connection {c}: unit mismatch {su!r} -> {du!r}")
             if (c.dst, c.dst_var) in seen:
-                raise SystemError_(f"connection {c}: input {c.dst}.{c.dst_var} is connected twice")
+                raise SystemSpecError(f"connection {c}: input {c.dst}.{c.dst_var} is connected twice")
             seen.add((c.dst, c.dst_var))
 
 
@@ -92,11 +92,11 @@ def read_ssp(path, fmu_dir: Optional[Path] = None) -> SystemSpec:
 
     path = Path(path)
     if not path.is_file():
-        raise SystemError_(f"SSP file {path} not found")
+        raise SystemSpecError(f"SSP file {path} not found")
     try:
         ssd = read_ssd(str(path), validate=True)
     except Exception as exc:      # not a zip, no SystemStructure.ssd, schema violation
-        raise SystemError_(f"SSP file {path} cannot be read: {type(exc).__name__}: {exc}") from None
+        raise SystemSpecError(f"SSP file {path} cannot be read: {type(exc).__name__}: {exc}") from None
     system = ssd.system
     components, parameters = {}, {}
     unpack = path.with_suffix("")
@@ -110,10 +110,10 @@ def read_ssp(path, fmu_dir: Optional[Path] = None) -> SystemSpec:
                 try:
                     zf.extract(source, unpack)
                 except KeyError:
-                    raise SystemError_(f"component {comp.name}: {source} is not in {path}") from None
+                    raise SystemSpecError(f"component {comp.name}: {source} is not in {path}") from None
                 fmu = unpack / source
             if not fmu.is_file():
-                raise SystemError_(f"component {comp.name}: FMU file {fmu} not found")
+                raise SystemSpecError(f"component {comp.name}: FMU file {fmu} not found")
             components[comp.name] = fmu
             for binding in comp.parameterBindings:
                 for pset in binding.parameterValues:
@@ -178,6 +178,6 @@ def pack_ssp(ssd_file: Path, fmu_dir: Path, out: Path) -> Path:
         for source in sorted(set(re.findall(r'source="(resources/[^"]+\.fmu)"', text))):
             fmu = Path(fmu_dir) / Path(source).name
             if not fmu.is_file():
-                raise SystemError_(f"{ssd_file}: {fmu} not built")
+                raise SystemSpecError(f"{ssd_file}: {fmu} not built")
             zf.write(fmu, source)
     return out

@@ -13,7 +13,7 @@ from controllers.lqr import FastController
 from controllers.reference import Reference
 from orchestrator import scenarios
 from orchestrator.master import CoSimulation, CoSimulationError
-from orchestrator.system import Connection, SystemError_, SystemSpec
+from orchestrator.system import Connection, SystemSpecError, SystemSpec
 from plant import SpaceRobotModel, table1
 from plant.integrator import PlantIntegrator
 
@@ -92,7 +92,7 @@ def test_unknown_override_is_named(ssp_dir):
     spec = scenarios.load("paper_wAFA", ssp_dir).override(["plant.no_such_parameter=1"])
     with pytest.raises(CoSimulationError, match="plant.no_such_parameter"):
         CoSimulation(spec, 1e-3, 0.002).run()
-    with pytest.raises(SystemError_, match="nobody"):
+    with pytest.raises(SystemSpecError, match="nobody"):
         scenarios.load("paper_wAFA", ssp_dir).override(["nobody.x=1"])
 
 
