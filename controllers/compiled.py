@@ -79,6 +79,7 @@ class CompiledSlowController(_Struct):
         self._output = _function(lib, "sr_slow_output", *(ctypes.c_void_p,) * 4)
         self._update = _function(lib, "sr_slow_update", *(ctypes.c_void_p,) * 5)
         self._step = _function(lib, "sr_slow_step", *(ctypes.c_void_p,) * 5)
+        self._derivatives = _function(lib, "sr_slow_derivatives", *(ctypes.c_void_p,) * 4)
         self._consts = np.zeros(7)
         self._consts_h = None
 
@@ -94,6 +95,9 @@ class CompiledSlowController(_Struct):
 
     def update(self, state, u, h: float, out) -> None:
         self._update(self._ref, state.ctypes.data, u.ctypes.data, self.constants(h), out.ctypes.data)
+
+    def derivatives(self, state, u, out) -> None:
+        self._derivatives(self._ref, state.ctypes.data, u.ctypes.data, out.ctypes.data)
 
     def bind(self, state, u, out, scratch):
         """(output(), step(h)) bound to fixed arrays (updated in place, so the pointers stay

@@ -174,6 +174,32 @@ SR_EXPORT int sr_slow_update(const sr_slow *C, const double *state, const double
     return 0;
 }
 
+/* d/dt of the state (SlowController.derivatives: Eqs. 26, 35, 36), for the monolithic ODE. */
+SR_EXPORT int sr_slow_derivatives(const sr_slow *C, const double *state, const double *u, double *d)
+{
+    const int n1 = C->n1, g = C->gamma;
+    const double *q = u, *dq = u + n1, *qd = u + 2 * n1, *dqd = u + 3 * n1;
+    double *O = C->work, *s2 = O + g;
+    int i, k;
+    for (i = 0; i < n1; i++) {
+        const double v2t = dqd[i] - C->c1 * (q[i] - qd[i]);          /* Eq. 25 */
+        d[i] = (v2t - state[i]) / C->eta2;                            /* Eq. 26 */
+        s2[i] = dq[i] - state[i];                                     /* Eq. 27 */
+    }
+    if (C->use_approximator) {
+        const double *W = state + n1, *mu = state + n1 + g * n1;
+        fuzzy_basis(C, u, O);
+        for (k = 0; k < g; k++)
+            for (i = 0; i < n1; i++)                                  /* Eq. 35 */
+                d[n1 + k * n1 + i] = C->beta1 * O[k] * s2[i] - C->lambda1 * W[k * n1 + i];
+        for (i = 0; i < n1; i++)                                      /* Eq. 36 */
+            d[n1 + g * n1 + i] = C->beta2[i] * s2[i] - C->lambda2 * mu[i];
+    } else {
+        memset(d + n1, 0, sizeof(double) * (size_t)((g + 1) * n1));
+    }
+    return 0;
+}
+
 /* The FMU's doStep: sr_slow_update into `scratch`; if every entry is finite the state takes it
  * (returns 0), else the state is left as it was and the first non-finite entry + 1 is returned. */
 SR_EXPORT int sr_slow_step(const sr_slow *C, double *state, const double *u, const double *consts, double *scratch)

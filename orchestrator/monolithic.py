@@ -8,6 +8,9 @@ work done by the actuators, integrated alongside so that the energy balance
 E(t) - E(0) = W_in(t) checks the solution (the plant has no damping by default).
 Gain scheduling of the fast controller (reschedule_interval > 0) integrates in segments, the
 gain being recomputed between segments (a piecewise-constant gain, as a sampled scheduler).
+The right-hand side runs on the compiled kernels (plant/kernel.c, controllers/kernel.c) when
+they are available (`MonolithicConfig.compiled`: None = when available, False = numpy only),
+the same kernels the FMUs carry; the numpy models stay the reference they are tested against.
 """
 from __future__ import annotations
 
@@ -42,6 +45,7 @@ class MonolithicConfig:
     atol: float = 1e-8
     max_step: float = 0.05
     output_interval: float = 0.01
+    compiled: Optional[bool] = None     # None: the compiled kernels when available; False: numpy
 
 
 @dataclass
@@ -101,6 +105,29 @@ class ClosedLoop:
         self.fast = FastController(cfg.fast, q_design=qd_final) if cfg.fast is not None else None
         self.n_slow = self.slow.n_state
         self.n_y = 2 * self.N + self.n_slow + 1
+        self._kernels = self._compiled_kernels(cfg.compiled)
+
+    def _compiled_kernels(self, compiled):
+        """(plant, slow, fast, dead zone) compiled wrappers, or None for the numpy path."""
+        if compiled is False:
+            return None
+        from controllers import compiled as cc
+        from plant.compiled import plant_kernel
+        plant, (lib, why) = plant_kernel(self.model), cc.library()
+        if plant is None or lib is None:
+            if compiled:
+                raise RuntimeError(f"compiled kernels requested but not available: {why}")
+            return None
+        N, n1 = self.N, self.n_q
+        self._u_slow, self._u_fast, self._u_act = np.zeros(4 * n1), np.zeros(2 * N + n1), np.zeros(2 * n1)
+        fast = cc.CompiledFastController(self.fast, lib) if self.fast is not None else None
+        dz = cc.CompiledDeadZone(self.cfg.dead_zone, lib) if self.cfg.dead_zone is not None else None
+        return plant, cc.CompiledSlowController(self.slow, lib), fast, dz
+
+    def set_fast_gain_from_controller(self):
+        """After `fast.design_at` (gain scheduling), the compiled copy of the gain follows."""
+        if self._kernels is not None and self._kernels[2] is not None:
+            self._kernels[2].set_gain(self.fast.K)
 
     def initial_state(self) -> np.ndarray:
         cfg, N, n1 = self.cfg, self.N, self.n_q
@@ -112,6 +139,8 @@ class ClosedLoop:
         return y
 
     def torques(self, t, y):
+        if self._kernels is not None:
+            return self._torques_compiled(t, y)
         N, n1 = self.N, self.n_q
         x, v = y[:N], y[N:2 * N]
         s = y[2 * N:2 * N + self.n_slow]
@@ -128,6 +157,27 @@ class ClosedLoop:
             tau = tau_c + tau_f
         return qd, dqd, tau_c, tau_f, tau
 
+    def _torques_compiled(self, t, y):
+        """`torques` on the compiled kernels (the same arithmetic, tested against numpy)."""
+        N, n1 = self.N, self.n_q
+        _, slow, fast, dz = self._kernels
+        qd, dqd, _ = self.ref.at(t)
+        us, uf, ua = self._u_slow, self._u_fast, self._u_act
+        us[:n1], us[n1:2 * n1], us[2 * n1:3 * n1], us[3 * n1:] = y[:n1], y[N:N + n1], qd, dqd
+        s = np.ascontiguousarray(y[2 * N:2 * N + self.n_slow])
+        tau_c, tau_f, tau = np.empty(n1), np.zeros(n1), np.empty(n1)
+        slow.output(s, us, tau_c)
+        if fast is not None:
+            uf[:2 * N], uf[2 * N:] = y[:2 * N], tau_c
+            if fast.output(uf, tau_f):
+                raise np.linalg.LinAlgError(f"M_ss not positive definite at q={y[:n1]!r}")
+        if dz is not None:
+            ua[:n1], ua[n1:] = tau_c, tau_f
+            dz.output(ua, tau)
+        else:
+            tau[:] = tau_c + tau_f
+        return qd, dqd, tau_c, tau_f, tau
+
     def rhs(self, t, y):
         N, n1 = self.N, self.n_q
         x, v = y[:N], y[N:2 * N]
@@ -135,8 +185,14 @@ class ClosedLoop:
         qd, dqd, tau_c, tau_f, tau = self.torques(t, y)
         dy = np.empty_like(y)
         dy[:N] = v
-        dy[N:2 * N] = self.model.accelerations(x, v, tau)
-        dy[2 * N:2 * N + self.n_slow] = self.slow.derivatives(s, x[:n1], v[:n1], qd, dqd)
+        if self._kernels is not None:
+            dy[N:2 * N] = self._kernels[0].accelerations(x, v, tau)
+            ds = np.empty(self.n_slow)
+            self._kernels[1].derivatives(np.ascontiguousarray(s), self._u_slow, ds)   # u_slow: set by torques
+            dy[2 * N:2 * N + self.n_slow] = ds
+        else:
+            dy[N:2 * N] = self.model.accelerations(x, v, tau)
+            dy[2 * N:2 * N + self.n_slow] = self.slow.derivatives(s, x[:n1], v[:n1], qd, dqd)
         dy[-1] = tau @ v[:n1]
         return dy
 
@@ -158,10 +214,12 @@ def simulate(cfg: MonolithicConfig | None = None) -> MonolithicResult:
         t_stop = min(cfg.t_end, (k + 1) * T)
         if k > 0 and loop.fast is not None:
             loop.fast.design_at(y0[:loop.n_q])
+            loop.set_fast_gain_from_controller()
         sel = (t_eval > t_start + 1e-12) & (t_eval <= t_stop + 1e-12) if k else (t_eval <= t_stop + 1e-12)
         te = t_eval[sel]
-        sol = solve_ivp(loop.rhs, (t_start, t_stop), y0, method=cfg.method, t_eval=te,
-                        rtol=cfg.rtol, atol=cfg.atol, max_step=cfg.max_step)
+        with np.errstate(over="ignore"):    # scipy's finite-difference Jacobian grows its factors to inf
+            sol = solve_ivp(loop.rhs, (t_start, t_stop), y0, method=cfg.method, t_eval=te,
+                            rtol=cfg.rtol, atol=cfg.atol, max_step=cfg.max_step)
         nfev += sol.nfev
         if not sol.success:
             ok, msg = False, sol.message
@@ -180,12 +238,14 @@ def simulate(cfg: MonolithicConfig | None = None) -> MonolithicResult:
     # Post-processing with the gain that was active: rebuild scheduling in order.
     if loop.fast is not None and cfg.fast.reschedule_interval > 0:
         loop.fast.design_at(loop.fast.q_design)
+        loop.set_fast_gain_from_controller()
     seg = 0
     for i, (ti, yi) in enumerate(zip(t, Y)):
         if loop.fast is not None and cfg.fast.reschedule_interval > 0:
             while ti > (seg + 1) * T + 1e-12:
                 seg += 1
                 loop.fast.design_at(_state_at(t, Y, seg * T)[:n1])
+                loop.set_fast_gain_from_controller()
         qd[i], _, tc[i], tf[i], tau[i] = loop.torques(ti, yi)
         E[i] = loop.model.energy(yi[:N], yi[N:2 * N])
     return MonolithicResult(t=t, x=Y[:, :N], v=Y[:, N:2 * N], slow_state=Y[:, 2 * N:2 * N + loop.n_slow],

@@ -52,15 +52,21 @@ def test_table1_defaults_are_parameters(fmu_dir):
         assert start("Reference", f"q_desired{i}") == table1.Q_DESIRED[i]
 
 
+# Both paths an FMU carries: the compiled kernel (default) and the numpy reference.
+KERNEL_PATHS = pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+
+
+@KERNEL_PATHS
 @pytest.mark.parametrize("arrangement", [0, 1])
-def test_dead_zone_actuator_static_map(fmu_dir, arrangement):
+def test_dead_zone_actuator_static_map(fmu_dir, arrangement, compiled):
     """Points in every region and exactly on the boundaries; equals the pure map to 1e-15
     (identical arithmetic); the base channel passes through."""
     pure = DeadZoneParameters(arrangement=("slow_command", "joint_command")[arrangement])
     bl, br = pure.b_l[0], pure.b_r[0]
     cases = [(-20.0, 0.0), (bl, 0.0), (0.5 * bl, 0.0), (0.0, 0.0), (0.5 * br, 0.0), (br, 0.0), (20.0, 0.0),
              (3.0, 3.0), (-3.0, -3.0), (br - 1.0, 2.0), (bl + 1.0, -2.0)]
-    with open_fmu(fmu_dir / "DeadZoneActuator.fmu", parameters={"arrangement": arrangement}) as (s, vr):
+    with open_fmu(fmu_dir / "DeadZoneActuator.fmu", parameters={"arrangement": arrangement,
+                                                                "compiled_kernels": compiled}) as (s, vr):
         tau_out = [vr[f"tau{i}"] for i in range(3)]
         tau_in = [vr[f"tau_c{i}"] for i in range(3)] + [vr[f"tau_f{i}"] for i in range(3)]
         for tc, tf in cases:
@@ -90,14 +96,16 @@ def _fmu_set(s, vr, names, values):
     s.setReal([vr[n] for n in names], [float(v) for v in values])
 
 
-def test_slow_controller_matches_pure_code(fmu_dir):
+@KERNEL_PATHS
+def test_slow_controller_matches_pure_code(fmu_dir, compiled):
     """Inputs held over each step: outputs after every step equal the pure controller's
-    output after the same exact updates (same code, so to round-off, 1e-12)."""
+    output after the same exact updates (same arithmetic, so to round-off, 1e-12)."""
     rng = np.random.default_rng(11)
     for use_afa in (True, False):
         ctrl = SlowController(SlowControllerParameters(use_approximator=use_afa))
         in_names = [f"{p}{i}" for p in ("q", "dq", "qd", "dqd") for i in range(3)]
-        with open_fmu(fmu_dir / "SlowController.fmu", parameters={"use_approximator": use_afa}) as (s, vr):
+        with open_fmu(fmu_dir / "SlowController.fmu", parameters={"use_approximator": use_afa,
+                                                                  "compiled_kernels": compiled}) as (s, vr):
             out = [vr[f"tau_c{i}"] for i in range(3)]
             state = None
             h = 1e-3
@@ -116,12 +124,13 @@ def test_slow_controller_matches_pure_code(fmu_dir):
                 state = ctrl.update(state, q, dq, qd, dqd, h)
 
 
-def test_fast_controller_matches_pure_code(fmu_dir):
+@KERNEL_PATHS
+def test_fast_controller_matches_pure_code(fmu_dir, compiled):
     rng = np.random.default_rng(12)
     ctrl = FastController()
     names = ["q0", "q1", "q2", "xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi"]
     in_names = names + ["d" + n for n in names] + [f"tau_c{i}" for i in range(3)]
-    with open_fmu(fmu_dir / "FastController.fmu") as (s, vr):
+    with open_fmu(fmu_dir / "FastController.fmu", parameters={"compiled_kernels": compiled}) as (s, vr):
         out = [vr[f"tau_f{i}"] for i in range(3)]
         for k in range(20):
             x = np.concatenate([np.array(table1.Q_DESIRED) + 0.2 * rng.normal(size=3), 0.01 * rng.normal(size=5)])

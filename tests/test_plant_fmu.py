@@ -81,12 +81,14 @@ def test_model_description(plant_fmu):
         assert float(by_name[name].start) == pytest.approx(value, rel=1e-15), name
 
 
-def test_matches_pure_model_over_2s(plant_fmu):
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+def test_matches_pure_model_over_2s(plant_fmu, compiled):
     """Positions within 1e-6 (rad, m), velocities within 1e-4 (rad/s, m/s) of the pure model
-    at every 1 ms point over 2 s, the input a smooth torque sampled at 1 ms (issue 2)."""
+    at every 1 ms point over 2 s, the input a smooth torque sampled at 1 ms (issue 2), on both
+    paths the FMU carries (the compiled kernel and the numpy reference)."""
     model = SpaceRobotModel()
     h, T = 1e-3, 2.0
-    out, taus = run_fmu(plant_fmu, T, h, smooth_torque)
+    out, taus = run_fmu(plant_fmu, T, h, smooth_torque, parameters={"compiled_kernels": compiled})
     ref = reference(model, out[0], T, h, taus)
     pos_err = np.max(np.abs(out[:, :8] - ref[:, :8]))
     vel_err = np.max(np.abs(out[:, 8:] - ref[:, 8:]))
@@ -107,11 +109,15 @@ def test_accurate_for_any_step(plant_fmu, h, T):
     assert np.max(np.abs(out[-1, 8:] - ref[-1, 8:])) < 1e-4
 
 
-def test_work_equals_energy_change_over_20s(plant_fmu):
+@pytest.mark.parametrize("trajectory", [0, 1, 2])
+def test_work_equals_energy_change_over_20s(plant_fmu, trajectory):
     """Over 20 s the work of the torques equals the change of T + U within 1e-6 relative. With
-    tau held over a step the work of that step is exactly tau . (q(t+h) - q(t))."""
+    tau held over a step the work of that step is exactly tau . (q(t+h) - q(t)). The 20 s
+    trajectory is chaotic, so the balance is checked on three neighbours (q0(0) 1e-12 rad
+    apart): one trajectory alone could meet the bound by luck (plant/integrator.py's table)."""
     h, T = 1e-3, 20.0
-    out, taus = run_fmu(plant_fmu, T, h, smooth_torque, record=NAMES[:3] + ["energy"])
+    q0 = table1.Q_INITIAL[0] + trajectory * 1e-12
+    out, taus = run_fmu(plant_fmu, T, h, smooth_torque, parameters={"q0_start": q0}, record=NAMES[:3] + ["energy"])
     work = np.sum(taus * np.diff(out[:, :3], axis=0))
     dE = out[-1, 3] - out[0, 3]
     print(f"work {work:.9g} J, energy change {dE:.9g} J, relative mismatch {abs(dE - work) / abs(work):.2e}")
