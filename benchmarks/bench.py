@@ -1,36 +1,36 @@
-"""Benchmark script (not a test): where the time of a co-simulation goes.
+"""Benchmark script (not a test): where the time of a co-simulation goes, side by side.
 
-    .venv/bin/python benchmarks/bench.py [--quick | --full] [--fmu-dir DIR] [--skip-paper]
+    .venv/bin/python benchmarks/bench.py [--quick | --full] [--repeats N] [--fmu-dir DIR] [--json FILE]
 
-Prints, against the goals:
-  1. plant RHS (SpaceRobotModel.accelerations, Eq. 8) cost                       goal <= 20 us
-  2. plant step over 50 us and 1 ms: pure PlantIntegrator.step, and through fmpy
-     (FMU2Slave.doStep and the raw fmi2DoStep the master calls)                   goal <= 30 us at 50 us
-  3. plant FMU alone, fmpy.simulate_fmu over 20 s at 1 ms (zero torques)
-  4. per controller FMU: fmi2SetReal + fmi2GetReal (outputs are computed on read: direct
-     feedthrough) and fmi2DoStep, against the same pure calls in-process
-  5. the 20 s scenarios at their default steps (paper_wAFA 50 us, practical_wAFA 1 ms), Gauss-Seidel:
-     wall time split into time inside FMI calls (each instance's fmi2SetReal/GetReal/DoStep timed by
-     a wrapper, its own cost calibrated and subtracted) and master overhead (the rest of the loop:
-     buffers, status checks, recording), per FMU per step; and an in-process loop over the same
-     pure model objects doing the same work (orchestrator/stability.SampledLoop with the real dead
-     zone, which replays the master bitwise, tests/test_stability.py), the ratio wall / in-process
-     and the FMU wrapper cost (inside FMI minus in-process numerics).
-                                                                                  goals: paper <= 20 s,
-                                                                                  practical <= 2 s,
-                                                                                  master <= 5 us/FMU/step
-Horizons: --quick (smoke run: paper 0.05 s, practical 1 s, plant-only 2 s), default (paper 1 s,
-practical 20 s, plant-only 20 s), --full (20 s everywhere). A horizon shorter than 20 s is
-extrapolated linearly to 20 s and marked "(extrapolated)".
+One run reports:
+  1. kernels, in-process, per call: the numpy reference and the compiled kernel of the plant's
+     right-hand side (Eq. 8), one plant step over 50 us and 1 ms (paper; practical: hubs), the
+     slow controller's output and update, the fast controller's tau_f, the dead zone;
+  2. FMU calls through fmpy's raw ctypes functions (what the master calls), per call: set the
+     inputs, read the outputs (direct feedthrough: computed on read), doStep, for each of our
+     FMUs and for its trivial twin: a pythonfmu FMU with the same variables and dependencies
+     that computes nothing (built on the fly) -- the floor pythonfmu itself costs; the plant's
+     doStep at 50 us and 1 ms on both of its paths (compiled, numpy);
+  3. the 20 s scenarios at their default steps (paper 50 us, practical 1 ms), Gauss-Seidel:
+     the floor (our master over the five trivial twins, and a bare loop of the same raw calls
+     with no master around it), our FMUs, per step and as a ratio to the floor;
+  4. the monolithic reference (orchestrator/monolithic.py, BDF) over 20 s on the compiled
+     kernels and on numpy, and co-simulation / monolithic.
+Every figure is the minimum over `--repeats` repeats (the machine is shared: the minimum is
+the least disturbed). Horizons: --quick (paper 0.2 s, practical 2 s, monolithic 2 s), default
+(paper 2 s, practical and monolithic 20 s), --full (20 s everywhere); a horizon shorter than
+20 s is extrapolated to 20 s by its per-step time (set-up added once) and marked so.
 """
 from __future__ import annotations
 
 import argparse
 import ctypes
-import math
+import json
+import platform
 import shutil
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
@@ -40,77 +40,153 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from fmus.pythonfmu_compat import LAUNCHER_GUARD  # noqa: E402
 from plant import table1  # noqa: E402
-from plant.integrator import PlantIntegrator  # noqa: E402
-from plant.model import SpaceRobotModel  # noqa: E402
 
-GOALS = {"rhs_us": 20.0, "plant_step_50us_us": 30.0, "paper_wall_s": 20.0, "practical_wall_s": 2.0,
-         "master_us_per_fmu_step": 5.0}
+GOALS = {"rhs_us": 3.0, "plant_step_50us_us": 15.0, "plant_step_1ms_us": 120.0, "controller_set_get_us": 6.0,
+         "paper_ratio_to_floor": 2.5, "practical_wall_s": 2.0, "cosim_over_monolithic": 1.0}
+REPEATS = 5
 
 
-def per_call(f, n=None, min_time=0.3):
-    """Median over 5 repeats of the time per call (s), n calls per repeat (auto if None)."""
-    if n is None:
-        n, t = 1, 0.0
-        while t < min_time / 5:
-            n *= 2
-            t0 = time.perf_counter()
-            for _ in range(n):
-                f()
-            t = time.perf_counter() - t0
-    res = []
-    for _ in range(5):
+def per_call(f, repeats=REPEATS, min_time=0.05):
+    """Minimum over `repeats` of the time per call (s); calls per repeat chosen to last
+    about min_time."""
+    n, t = 1, 0.0
+    while t < min_time:
         t0 = time.perf_counter()
         for _ in range(n):
             f()
-        res.append((time.perf_counter() - t0) / n)
-    return float(np.median(res))
+        t = time.perf_counter() - t0
+        if t < min_time:
+            n *= 2
+    best = t / n
+    for _ in range(repeats - 1):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            f()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
 
 
-def goal(value, key, unit="us"):
+def verdict(value, key):
     g = GOALS[key]
-    return f"(goal <= {g:g} {unit}: {'met' if value <= g else 'MISSED x%.1f' % (value / g)})"
+    return f"goal <= {g:g}: {'met' if value <= g else 'MISSED x%.2f' % (value / g)}"
 
 
+# --------------------------------------------------------------------------- trivial twins
+TWIN = '''
+from xml.etree.ElementTree import SubElement
+from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Fmi2Initial, Real, Integer, Boolean
+
+VARIABLES = {variables!r}
+DEPENDENCIES = {dependencies!r}
+
+
+class {model}(Fmi2Slave):
+    """Trivial twin of {original}: the same variables and dependencies, no computation."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        types = {{"Real": Real, "Integer": Integer, "Boolean": Boolean}}
+        for name, kind, causality, variability, initial, start in VARIABLES:
+            setattr(self, name, {{"Real": 0.0, "Integer": 0, "Boolean": False}}[kind] if start is None else start)
+            self.register_variable(types[kind](name, causality=getattr(Fmi2Causality, causality),
+                                               variability=getattr(Fmi2Variability, variability),
+                                               initial=None if initial is None else getattr(Fmi2Initial, initial),
+                                               start=start))
+
+    def do_step(self, current_time, step_size):
+        return True
+
+    def to_xml(self, model_options=dict()):
+        root = super().to_xml(model_options)
+        index = {{v.name: i + 1 for i, v in enumerate(self.vars.values())}}
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = SubElement(structure, "Outputs")
+        for name, deps in DEPENDENCIES.items():
+            SubElement(outputs, "Unknown", {{"index": str(index[name]), "dependencies": " ".join(str(index[d]) for d in deps)}})
+        return root
+'''
+
+
+def build_twins(fmu_dir: Path, out_dir: Path) -> dict:
+    """A trivial pythonfmu twin of every FMU in fmu_dir (same variable names, types,
+    causalities and output dependencies), built into out_dir; {model name: path}."""
+    from fmpy import read_model_description
+    from pythonfmu.builder import FmuBuilder
+    twins = {}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for fmu in sorted(fmu_dir.glob("*.fmu")):
+        md = read_model_description(str(fmu))
+        variables = []
+        for v in md.modelVariables:
+            start = v.start
+            if v.type == "Real":
+                start = float(start) if start is not None else 0.0
+            elif v.type == "Integer":
+                start = int(start)
+            elif v.type == "Boolean":
+                start = start in ("true", "1", True)
+            initial = {"parameter": "exact", "output": "calculated"}.get(v.causality)
+            variables.append((v.name, v.type, v.causality, v.variability, initial,
+                              start if v.causality in ("parameter", "input") else None))
+        deps = {u.variable.name: [d.name for d in (u.dependencies or [])] for u in md.outputs}
+        # a model name of its own: pythonfmu imports every FMU's launcher into one sys.modules,
+        # so a twin named like the original would silently run the original's class
+        model = f"Twin{md.modelName}"
+        with tempfile.TemporaryDirectory() as tmp:
+            script = Path(tmp) / f"{model}.py"
+            # (with the launcher guard of fmus/pythonfmu_compat.py: without it pythonfmu 0.7
+            # over-releases the script's namespace at every instantiation and the host crashes)
+            script.write_text(TWIN.format(variables=variables, dependencies=deps, model=model, original=md.modelName)
+                              + "\nimport ctypes as _ctypes\n" + LAUNCHER_GUARD)
+            twins[md.modelName] = Path(FmuBuilder.build_FMU(script, dest=out_dir))
+        for name in list(sys.modules):
+            if name == model:
+                del sys.modules[name]
+    return twins
+
+
+# --------------------------------------------------------------------------- one FMU, raw calls
 class Slave:
     """One FMU through fmpy's FMU2Slave, with the raw ctypes functions the master uses."""
 
-    def __init__(self, path: Path, name="bench", params=None, booleans=None):
+    def __init__(self, path: Path, parameters=None):
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
         self.md = read_model_description(str(path))
         self.unzip = extract(str(path))
         self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="bench")
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        kinds = {v.name: v.type for v in self.md.modelVariables}
         self.slave.instantiate()
         self.slave.setupExperiment(startTime=0.0)
         self.slave.enterInitializationMode()
-        if params:
-            self.slave.setReal([self.vr[k] for k in params], list(map(float, params.values())))
-        for k, v in (booleans or {}).items():
-            self.slave.setBoolean([self.vr[k]], [bool(v)])
+        for k, v in (parameters or {}).items():
+            {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
+             "Boolean": self.slave.setBoolean}[kinds[k]]([self.vr[k]], [v])
         self.slave.exitInitializationMode()
         f = self.slave._functions
         self._set, self._get, self._step = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
         self.c = self.slave.component
         self.t = 0.0
-
-    def io(self, inputs, outputs):
-        self.in_vr = (ctypes.c_uint * max(1, len(inputs)))(*[self.vr[n] for n in inputs])
-        self.n_in = len(inputs)
-        self.in_buf = np.zeros(max(1, len(inputs)))
+        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
+        self.outputs = [u.variable.name for u in self.md.outputs if u.variable.name not in ("energy", "angular_momentum")]
+        self.in_vr = (ctypes.c_uint * max(1, len(self.inputs)))(*[self.vr[n] for n in self.inputs])
+        self.in_buf = np.zeros(max(1, len(self.inputs)))
         self.in_ptr = self.in_buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        self.out_vr = (ctypes.c_uint * len(outputs))(*[self.vr[n] for n in outputs])
-        self.n_out = len(outputs)
-        self.out_buf = np.zeros(len(outputs))
+        self.out_vr = (ctypes.c_uint * len(self.outputs))(*[self.vr[n] for n in self.outputs])
+        self.out_buf = np.zeros(len(self.outputs))
         self.out_ptr = self.out_buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
     def set(self):
-        self._set(self.c, self.in_vr, self.n_in, self.in_ptr)
+        self._set(self.c, self.in_vr, len(self.inputs), self.in_ptr)
 
     def get(self):
-        self._get(self.c, self.out_vr, self.n_out, self.out_ptr)
+        self._get(self.c, self.out_vr, len(self.outputs), self.out_ptr)
 
     def step(self, h):
         s = self._step(self.c, self.t, h, 1)
@@ -126,213 +202,222 @@ class Slave:
 
 
 # ----------------------------------------------------------------------------------- sections
-def bench_plant(fmu_dir: Path, plant_T: float):
-    print("== 1-3. plant")
+def bench_kernels():
+    from controllers import compiled as cc
+    from controllers.dead_zone import DeadZoneParameters, actuator_output
+    from controllers.dsc import SlowController
+    from controllers.lqr import FastController
+    from plant.compiled import CompiledPlant, library
+    from plant.integrator import PlantIntegrator
+    from plant.model import SpaceRobotModel
+    from plant.parameters import PlantParameters
+    plib, why = library()
+    clib, _ = cc.library()
+    print(f"== 1. kernels, in-process, us per call (numpy reference | compiled; {why})")
+    out = {}
     model = SpaceRobotModel()
     N = model.layout.n
-    x = np.zeros(N); x[:3] = table1.Q_INITIAL; x[3:N] = 1e-3
+    x = np.zeros(N); x[:3] = table1.Q_INITIAL; x[3:] = 1e-3
     v = np.full(N, 0.01)
     tau = np.array([1.0, -2.0, 0.5])
-    rhs = per_call(lambda: model.accelerations(x, v, tau)) * 1e6
-    print(f"  RHS accelerations (Eq. 8):                  {rhs:8.1f} us  {goal(rhs, 'rhs_us')}")
-    integ = PlantIntegrator(model, x_ref=x)
-    y = np.r_[x, v]
-    out = {"rhs_us": rhs}
-    for h in (5e-5, 1e-3):
-        pure = per_call(lambda: integ.step(y, tau, h)) * 1e6
-        out[f"pure_step_{h:g}"] = pure
-        print(f"  PlantIntegrator.step h={h * 1e6:6.0f} us ({integ.substeps(h):2d} RK4 substeps): "
-              f"{pure:8.1f} us" + (f"  {goal(pure, 'plant_step_50us_us')} (pure)" if h == 5e-5 else ""))
-    s = Slave(fmu_dir / "SpaceRobotPlant.fmu")
-    try:
-        s.io(["tau0", "tau1", "tau2"], ["q0"])
-        s.in_buf[:] = 0.0
-        s.set()
-        for h in (5e-5, 1e-3):
-            raw = per_call(lambda: s.step(h)) * 1e6
-            meth = per_call(lambda: s.slave.doStep(s.t, h) or setattr(s, "t", s.t + h)) * 1e6
-            out[f"fmu_step_{h:g}"] = raw
-            print(f"  plant FMU fmi2DoStep    h={h * 1e6:6.0f} us:                  {raw:8.1f} us raw ctypes, "
-                  f"{meth:8.1f} us FMU2Slave.doStep" + (f"  {goal(raw, 'plant_step_50us_us')}" if h == 5e-5 else ""))
-        st = per_call(s.set) * 1e6
-        gt = per_call(s.get) * 1e6
-        states = [v.variable.name for v in s.md.outputs if v.variable.name not in ("energy", "angular_momentum")]
-        s.io(["tau0", "tau1", "tau2"], states)
-        gs = per_call(s.get) * 1e6
-        s.io(["tau0", "tau1", "tau2"], [v.variable.name for v in s.md.outputs])
-        ga = per_call(s.get) * 1e6
-        out["get_all_us"] = ga
-        sa = per_call(lambda: (s.step(5e-5), s.get())) * 1e6
-        s.io(["tau0", "tau1", "tau2"], states)
-        ss = per_call(lambda: (s.step(5e-5), s.get())) * 1e6
-        print(f"  plant FMU doStep(50 us) + fmi2GetReal after it: the states {ss:6.1f} us, all outputs {sa:6.1f} us "
-              f"(energy and angular momentum add {sa - ss:.0f} us per step)")
-        print(f"  plant FMU fmi2SetReal (3 inputs) {st:6.1f} us; fmi2GetReal: 1 output {gt:6.1f} us, "
-              f"the {len(states)} states {gs:6.1f} us, all {len(s.md.outputs)} outputs (+ energy, angular "
-              f"momentum, computed on every read) {ga:6.1f} us: the master reads all outputs every step")
-    finally:
-        s.close()
-    import fmpy
-    t0 = time.perf_counter()
-    fmpy.simulate_fmu(str(fmu_dir / "SpaceRobotPlant.fmu"), stop_time=plant_T, step_size=1e-3, output_interval=1e-3,
-                      output=["q0", "q1", "q2", "xi1_1"])
-    w = time.perf_counter() - t0
-    w20 = w * 20.0 / plant_T
-    print(f"  fmpy.simulate_fmu plant alone, {plant_T:g} s at 1 ms: {w:.2f} s wall"
-          + ("" if plant_T >= 20 else f" -> {w20:.2f} s for 20 s (extrapolated)"))
-    out["plant_only_20s"] = w20
+    rows = []
+    if plib is not None:
+        kernel = CompiledPlant(model, plib)
+        a = np.empty(N)
+        args = (kernel._sp, x.ctypes.data, v.ctypes.data, tau.ctypes.data, a.ctypes.data)
+        rows.append(("plant right-hand side (Eq. 8)", lambda: model.accelerations(x, v, tau),
+                     lambda: kernel._acc(*args), "rhs_us"))
+    for label, params, h in (("plant step, paper, 50 us", PlantParameters(), 5e-5),
+                             ("plant step, paper, 1 ms", PlantParameters(), 1e-3),
+                             ("plant step, practical, 1 ms", PlantParameters(hub_inertia=(0.05, 0.05)), 1e-3)):
+        m = SpaceRobotModel(params)
+        integ = PlantIntegrator(m, x_ref=x)
+        y = np.r_[x, v]
+        yo = np.empty_like(y)
+        label = f"{label} ({integ.substeps(h)} RK4 substeps)"
+        fast = None
+        if integ.kernel is not None:
+            k, n_sub = integ.kernel, integ.substeps(h)
+            py, pt, po = y.ctypes.data, tau.ctypes.data, yo.ctypes.data
+            fast = lambda k=k, n_sub=n_sub, h=h: k._rk4(k._sp, py, pt, h, n_sub, po)
+        rows.append((label, lambda integ=integ, y=y, h=h: integ.step_numpy(y, tau, h), fast,
+                     {5e-5: "plant_step_50us_us", 1e-3: "plant_step_1ms_us"}[h] if "paper" in label else None))
+    q = np.array(table1.Q_INITIAL); dq = np.array([0.1, -0.2, 0.3]); qd = np.array(table1.Q_DESIRED)
+    u_s = np.r_[q, dq, qd, np.zeros(3)]
+    slow = SlowController()
+    xs = slow.initial_state(q, dq, qd, np.zeros(3))
+    fast_c = FastController()
+    u_f = np.r_[q, 1e-3, -1e-4, 2e-3, 1e-4, 1e-3, dq, 1e-2, -1e-3, 2e-2, 1e-3, 1e-2, 5.0, -10.0, 20.0]
+    dz = DeadZoneParameters()
+    u_a = np.array([5.0, -10.0, 20.0, 0.1, 2.0, -3.0])
+    o3, xo = np.empty(3), np.empty_like(xs)
+    ks = kf = kd = None
+    if clib is not None:
+        ks = cc.CompiledSlowController(slow, clib).bind(xs.copy(), u_s, o3, xo)
+        kf = cc.CompiledFastController(fast_c, clib).bind(u_f, o3)
+        kd = cc.CompiledDeadZone(dz, clib).bind(u_a, o3)
+    rows += [("slow controller output (Eq. 34)", lambda: slow.output(xs, q, dq, qd, np.zeros(3)),
+              ks and ks[0], None),
+             ("slow controller update (Eqs. 26, 35, 36)", lambda: slow.update(xs, q, dq, qd, np.zeros(3), 5e-5),
+              ks and (lambda: ks[1](5e-5)), None),
+             ("fast controller tau_f (Eqs. 14, 57)",
+              lambda: fast_c.output(u_f[:3], u_f[8:11], u_f[3:8], u_f[11:16], u_f[16:]), kf, None),
+             ("dead zone (Eq. 21)", lambda: actuator_output(u_a[:3], u_a[3:], dz), kd, None)]
+    for label, numpy_f, compiled_f, goal in rows:
+        t_np = per_call(numpy_f) * 1e6
+        t_c = per_call(compiled_f) * 1e6 if compiled_f else float("nan")
+        g = f"  ({verdict(t_c, goal)})" if goal else ""
+        print(f"  {label:50s} {t_np:9.2f} | {t_c:7.2f}   x{t_np / t_c:5.1f}{g}")
+        out[label] = {"numpy_us": t_np, "compiled_us": t_c}
     return out
 
 
-def bench_controllers(fmu_dir: Path):
-    """Each controller FMU alone: set inputs, read outputs (computed on read), doStep; against the
-    pure calls it wraps."""
-    print("== 4. controller FMUs (per call, us)")
-    from controllers.dead_zone import DeadZoneParameters, actuator_output
-    from controllers.dsc import SlowController, SlowControllerParameters
-    from controllers.lqr import FastController
-    from controllers.reference import Reference
-    q = np.array(table1.Q_INITIAL); dq = np.array([0.1, -0.2, 0.3]); qd = np.array(table1.Q_DESIRED)
-    z3 = np.zeros(3)
-    delta = np.array([1e-3, -1e-4, 2e-3, 1e-4, 1e-3]); ddelta = delta * 10
-    tau_c = np.array([5.0, -10.0, 20.0]); tau_f = np.array([0.1, 2.0, -3.0])
-    rows = []
-    # slow controller, wAFA and woAFA
-    for afa in (True, False):
-        s = Slave(fmu_dir / "SlowController.fmu", booleans={"use_approximator": afa})
-        ins = [f"q{i}" for i in range(3)] + [f"dq{i}" for i in range(3)] + [f"qd{i}" for i in range(3)] + [f"dqd{i}" for i in range(3)]
-        s.io(ins, [f"tau_c{i}" for i in range(3)])
-        s.in_buf[:] = np.r_[q, dq, qd, z3]
-        pure = SlowController(SlowControllerParameters(use_approximator=afa))
-        xs = pure.initial_state(q, dq, qd, z3)
-        rows.append((f"SlowController {'wAFA' if afa else 'woAFA'}", s,
-                     lambda pure=pure, xs=xs: pure.output(xs, q, dq, qd, z3),
-                     lambda pure=pure, xs=xs: pure.update(xs, q, dq, qd, z3, 5e-5)))
-    s = Slave(fmu_dir / "FastController.fmu")
-    names = ["q0", "q1", "q2", "xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi"]
-    s.io(names + ["d" + n for n in names] + [f"tau_c{i}" for i in range(3)], [f"tau_f{i}" for i in range(3)])
-    s.in_buf[:] = np.r_[q, delta, dq, ddelta, tau_c]
-    fast = FastController()
-    rows.append(("FastController", s, lambda: fast.output(q, dq, delta, ddelta, tau_c), None))
-    s = Slave(fmu_dir / "DeadZoneActuator.fmu")
-    s.io([f"tau_c{i}" for i in range(3)] + [f"tau_f{i}" for i in range(3)], [f"tau{i}" for i in range(3)])
-    s.in_buf[:] = np.r_[tau_c, tau_f]
-    dz = DeadZoneParameters()
-    rows.append(("DeadZoneActuator", s, lambda: actuator_output(tau_c, tau_f, dz), None))
-    s = Slave(fmu_dir / "Reference.fmu")
-    s.io([], [f"qd{i}" for i in range(3)] + [f"dqd{i}" for i in range(3)] + [f"ddqd{i}" for i in range(3)])
-    ref = Reference()
-    rows.append(("Reference", s, lambda: ref.at(0.1), None))
-    print(f"  {'FMU':24s} {'set+get':>9s} {'get only':>9s} {'doStep':>9s} | {'pure output':>11s} {'pure step':>9s}")
+def bench_fmu_calls(fmu_dir: Path, twins: dict):
+    print("== 2. FMU calls through fmpy (raw ctypes), us per call: ours | trivial twin (the floor)")
+    print(f"  {'FMU':18s} {'set inputs':>17s} {'get outputs':>17s} {'set + get':>17s} {'doStep 50 us':>17s}")
+    inputs = {"SlowController": np.r_[table1.Q_INITIAL, 0.1, -0.2, 0.3, table1.Q_DESIRED, 0, 0, 0],
+              "FastController": np.r_[table1.Q_INITIAL, 1e-3, -1e-4, 2e-3, 1e-4, 1e-3, 0.1, -0.2, 0.3,
+                                      1e-2, -1e-3, 2e-2, 1e-3, 1e-2, 5.0, -10.0, 20.0],
+              "DeadZoneActuator": np.array([5.0, -10.0, 20.0, 0.1, 2.0, -3.0]),
+              "SpaceRobotPlant": np.array([1.0, -2.0, 0.5])}
     out = {}
-    for name, s, pure_out, pure_step in rows:
+    for model in ("SpaceRobotPlant", "Reference", "SlowController", "FastController", "DeadZoneActuator"):
+        row = {}
+        for who, path in (("ours", fmu_dir / f"{model}.fmu"), ("twin", twins[model])):
+            s = Slave(path)
+            try:
+                if s.inputs:
+                    s.in_buf[:] = inputs[model]
+                    s.set()
+                row[who] = {"set": per_call(s.set) * 1e6 if s.inputs else 0.0,
+                            "get": per_call(s.get) * 1e6,
+                            "set_get": per_call(lambda: (s.set() if s.inputs else None, s.get())) * 1e6,
+                            "step": per_call(lambda: s.step(5e-5)) * 1e6}
+            finally:
+                s.close()
+        o, t = row["ours"], row["twin"]
+        cell = lambda k: f"{o[k]:7.2f} | {t[k]:6.2f}"
+        extra = f"  ({verdict(o['set_get'], 'controller_set_get_us')})" if model in inputs and model != "SpaceRobotPlant" else ""
+        print(f"  {model:18s} {cell('set'):>17s} {cell('get'):>17s} {cell('set_get'):>17s} {cell('step'):>17s}{extra}")
+        out[model] = row
+    print("  plant doStep (the master's raw call), us:")
+    for compiled in (True, False):
+        s = Slave(fmu_dir / "SpaceRobotPlant.fmu", parameters={"compiled_kernels": compiled})
         try:
-            def set_get():
-                if s.n_in:
-                    s.set()          # marks the outputs dirty: the next read recomputes them
-                s.get()
-            sg = per_call(set_get) * 1e6
-            g = per_call(s.get) * 1e6          # cached outputs: the bare FMI read cost
-            stp = per_call(lambda: s.step(5e-5)) * 1e6
-            po = per_call(pure_out) * 1e6
-            ps = per_call(pure_step) * 1e6 if pure_step else float("nan")
-            print(f"  {name:24s} {sg:9.1f} {g:9.1f} {stp:9.1f} | {po:11.1f} {ps:9.1f}")
-            out[name] = dict(set_get=sg, get=g, step=stp, pure_output=po, pure_step=ps)
+            s.in_buf[:] = inputs["SpaceRobotPlant"]
+            s.set()
+            for h, goal in ((5e-5, "plant_step_50us_us"), (1e-3, "plant_step_1ms_us")):
+                t = per_call(lambda: s.step(h), repeats=3 if not compiled else REPEATS) * 1e6
+                out[f"plant_doStep_{h:g}_{'compiled' if compiled else 'numpy'}"] = t
+                g = f"  ({verdict(t, goal)})" if compiled else ""
+                print(f"    {'compiled' if compiled else 'numpy   '}  h = {h * 1e6:6.0f} us: {t:9.1f}{g}")
         finally:
             s.close()
     return out
 
 
-class _Timer:
-    """Wraps an FMI function, accumulating the time spent inside it."""
-
-    def __init__(self, f):
-        self.f, self.t, self.n = f, 0.0, 0
-
-    def __call__(self, *a):
-        t0 = time.perf_counter()
-        r = self.f(*a)
-        self.t += time.perf_counter() - t0
-        self.n += 1
-        return r
+def _spec_for(name: str, ssp_dir: Path, components=None):
+    from orchestrator import scenarios
+    spec = scenarios.load(name, ssp_dir)
+    if components is not None:        # the trivial twins in place of our FMUs
+        spec.components = {inst: components[scenarios.COMPONENTS[inst]] for inst in spec.components}
+    return spec
 
 
-def _wrapper_cost():
-    """Time a _Timer adds per call (outside the timed interval), to subtract from the master's
-    share: measured on a no-op."""
-    noop = lambda *a: 0
-    w = _Timer(noop)
-    t_wrapped = per_call(lambda: w(1, 2, 3, 4))
-    t_bare = per_call(lambda: noop(1, 2, 3, 4))
-    inside = w.t / max(1, w.n)
-    return max(0.0, t_wrapped - t_bare - inside), inside
-
-
-def bench_scenario(name: str, ssp_dir: Path, T: float):
-    from orchestrator import master, scenarios, stability
+def _master_per_step(spec, h, T, repeats):
+    """(min over repeats of the loop's time per step, set-up time of the best run)."""
     from orchestrator.master import CoSimulation
-    sc = scenarios.SCENARIOS[name]
-    h = sc.step
-    n = int(round(T / h))
-    T = n * h
-    timers = {}
-    orig = master._Instance.instantiate
-
-    def instantiate(self):
-        orig(self)
-        for attr in ("_set", "_get", "_step"):
-            tm = _Timer(getattr(self, attr))
-            timers[(self.name, attr)] = tm
-            setattr(self, attr, tm)
-
-    master._Instance.instantiate = instantiate
-    try:
-        spec = scenarios.load(name, ssp_dir)
-        sim = CoSimulation(spec, h, T, record=["plant.q0", "plant.q1", "plant.q2"], decimation=max(1, int(round(1e-3 / h))),
-                           quiet=True)
-        t0 = time.perf_counter()
+    best = (float("inf"), 0.0)
+    for _ in range(repeats):
+        sim = CoSimulation(spec, h, T, record=["plant.q0", "plant.q1", "plant.q2"],
+                           decimation=max(1, int(round(1e-3 / h))), quiet=True)
         sim.run()
-        wall = time.perf_counter() - t0
-    finally:
-        master._Instance.instantiate = orig
-    loop_t = sim.timing["exchange_s"] + sim.timing["do_step_s"]       # the stepping loop only
-    setup = wall - loop_t
-    extra, _ = _wrapper_cost()
-    n_calls = sum(tm.n for tm in timers.values())
-    inside = sum(tm.t for tm in timers.values())
-    master_s = loop_t - inside - extra * n_calls
-    n_fmu = len(spec.components)
-    per_inst = {}
-    for (inst, attr), tm in timers.items():
-        per_inst.setdefault(inst, {})[attr] = tm.t / n * 1e6
+        loop = sim.timing["exchange_s"] + sim.timing["do_step_s"]
+        best = min(best, (loop / sim.n_steps, sim.timing["wall_s"] - loop))
+    return best
 
-    # in-process: the same work on the pure objects (the map replays the master bitwise)
-    comps = stability.pure_components(name)
-    loop = stability.SampledLoop(comps, h, "gauss-seidel", dead_zone=True)
-    z = loop.initial_state()
-    n_in = min(n, max(200, int(round(0.05 / h))))       # enough steps for a stable per-step time
-    t0 = time.perf_counter()
-    for _ in range(n_in):
-        z = loop.step(z)
-    inproc = (time.perf_counter() - t0) / n_in
-    ext = "" if T >= 20 - 1e-9 else " (extrapolated)"
-    k20 = 20.0 / T
-    key = "paper_wall_s" if name.startswith("paper") else "practical_wall_s"
-    print(f"== 5. {name}: {n} steps of {h:g} s ({T:g} s), Gauss-Seidel")
-    print(f"  wall {wall:.2f} s (set-up {setup:.2f} s, loop {loop_t:.2f} s); 20 s: {setup + loop_t * k20:.1f} s{ext} "
-          f"{goal(setup + loop_t * k20, key, 's')}")
-    print(f"  per step: loop {loop_t / n * 1e6:.0f} us = inside FMI calls {inside / n * 1e6:.0f} us "
-          f"+ master {master_s / n * 1e6:.1f} us ({master_s / n / n_fmu * 1e6:.2f} us per FMU per step "
-          f"{goal(master_s / n / n_fmu * 1e6, 'master_us_per_fmu_step')}); master's own split: "
-          f"exchange {sim.timing['exchange_s'] / n * 1e6:.0f} us, doStep {sim.timing['do_step_s'] / n * 1e6:.0f} us")
-    print(f"  inside FMI per instance (us/step): " + ", ".join(
-        f"{inst} set {d.get('_set', 0):.0f} get {d.get('_get', 0):.0f} step {d.get('_step', 0):.0f}" for inst, d in per_inst.items()))
-    print(f"  in-process loop over the pure objects: {inproc * 1e6:.0f} us/step -> 20 s {inproc * 20 / h:.1f} s; "
-          f"co-simulation / in-process = {loop_t / n / inproc:.2f}; FMU wrappers (inside FMI - in-process) "
-          f"{(inside / n - inproc) * 1e6:.0f} us/step")
-    return dict(name=name, steps=n, h=h, wall=wall, setup=setup, loop=loop_t, inside_us=inside / n * 1e6,
-                master_us=master_s / n * 1e6, master_us_per_fmu=master_s / n / n_fmu * 1e6, inproc_us=inproc * 1e6,
-                wall20=setup + loop_t * k20, per_instance=per_inst, timing=sim.timing)
+
+def _bare_per_step(spec, h, T, repeats):
+    """The same raw FMI calls in the same Gauss-Seidel order, with no master around them."""
+    from orchestrator.master import _Instance, _Layout, _Logger, execution_order
+    logger = _Logger(quiet=True)
+    instances = {n: _Instance(n, str(p), logger) for n, p in spec.components.items()}
+    try:
+        order = execution_order(spec, instances)
+        layout = _Layout(spec, instances, order, ["plant.q0"], 2)
+        for n in order:
+            inst = instances[n]
+            inst.instantiate()
+            inst.slave.setupExperiment(startTime=0.0)
+            inst.slave.enterInitializationMode()
+            inst.slave.exitInitializationMode()
+        io = [layout.io[n] for n in order]
+        ff = [(x.inst.fmi2SetReal, x.inst.fmi2GetReal, x.inst.component, x.in_vr, x.n_in, x.in_ptr, x.out_vr,
+               x.n_out, x.out_ptr) for x in io]
+        n = int(round(T / h))
+        best = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for k in range(n):
+                t = k * h
+                for (fset, fget, c, ivr, nin, iptr, ovr, nout, optr), x in zip(ff, io):
+                    if nin and x.inst.feedthrough:
+                        fset(c, ivr, nin, iptr)
+                    if nout:
+                        fget(c, ovr, nout, optr)
+                for (fset, fget, c, ivr, nin, iptr, *_), x in zip(ff, io):
+                    if nin and not x.inst.feedthrough:
+                        fset(c, ivr, nin, iptr)
+                for x in io:
+                    x.inst.fmi2DoStep(x.inst.component, t, h, 1)
+            best = min(best, (time.perf_counter() - t0) / n)
+        return best
+    finally:
+        for inst in instances.values():
+            inst.free()
+
+
+def bench_scenarios(ssp_dir: Path, twins: dict, horizons: dict, repeats: int):
+    from orchestrator import scenarios
+    print("== 3. scenarios, Gauss-Seidel, default steps: us per step (min of repeats) and 20 s wall")
+    out = {}
+    for name in ("paper_wAFA", "practical_wAFA"):
+        h = scenarios.SCENARIOS[name].step
+        T = horizons[name]
+        n = int(round(T / h))
+        floor_bare = _bare_per_step(_spec_for(name, ssp_dir, twins), h, T, repeats)
+        floor_master, _ = _master_per_step(_spec_for(name, ssp_dir, twins), h, T, repeats)
+        ours, setup = _master_per_step(_spec_for(name, ssp_dir), h, T, 1 if T >= 20 else repeats)
+        n20 = int(round(20.0 / h))
+        wall20 = setup + ours * n20
+        ext = "" if T >= 20 - 1e-9 else f" (extrapolated from {n} steps)"
+        print(f"  {name} ({n20} steps of {h * 1e6:g} us):")
+        print(f"    floor: bare raw calls {floor_bare * 1e6:7.1f} us/step; our master over the trivial twins "
+              f"{floor_master * 1e6:7.1f} us/step (master's own share {(floor_master - floor_bare) * 1e6:.1f} us)")
+        print(f"    ours:  {ours * 1e6:7.1f} us/step = {ours / floor_bare:.2f} x the bare floor, "
+              f"{ours / floor_master:.2f} x the master floor; 20 s: {wall20:.1f} s wall{ext}")
+        key = "paper_ratio_to_floor" if name.startswith("paper") else "practical_wall_s"
+        print(f"    ({verdict(ours / floor_bare if key.startswith('paper') else wall20, key)})")
+        out[name] = dict(h=h, floor_bare_us=floor_bare * 1e6, floor_master_us=floor_master * 1e6, ours_us=ours * 1e6,
+                         ratio_bare=ours / floor_bare, ratio_master=ours / floor_master, wall20_s=wall20,
+                         setup_s=setup, extrapolated=bool(ext))
+    return out
+
+
+def bench_monolithic(T: float, cosim_wall20: float):
+    from orchestrator.monolithic import MonolithicConfig, simulate
+    print(f"== 4. monolithic reference (BDF, rtol 1e-6), {T:g} s of the paper loop")
+    out = {}
+    for compiled in (True, False):
+        r = simulate(MonolithicConfig(compiled=compiled, t_end=T))
+        wall20 = r.wall_time * 20.0 / T
+        ext = "" if T >= 20 else " (extrapolated)"
+        print(f"  {'compiled' if compiled else 'numpy   '}: {r.wall_time:6.2f} s ({r.nfev} right-hand sides); "
+              f"20 s: {wall20:.1f} s{ext}; co-simulation (paper, 20 s) / monolithic = {cosim_wall20 / wall20:.2f}"
+              + (f" ({verdict(cosim_wall20 / wall20, 'cosim_over_monolithic')})" if compiled else ""))
+        out["compiled" if compiled else "numpy"] = dict(wall_s=r.wall_time, wall20_s=wall20, nfev=r.nfev,
+                                                        ratio=cosim_wall20 / wall20)
+    return out
 
 
 def main(argv=None):
@@ -340,12 +425,21 @@ def main(argv=None):
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--quick", action="store_true", help="short horizons (smoke run)")
     g.add_argument("--full", action="store_true", help="20 s everywhere")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of each scenario run (the minimum counts)")
     ap.add_argument("--fmu-dir", type=Path, help="built FMUs (default: build them into a temporary folder)")
-    ap.add_argument("--skip-paper", action="store_true", help="skip the 50-us paper scenario")
-    ap.add_argument("--only", choices=["plant", "controllers", "scenarios"], action="append")
+    ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    ap.add_argument("--only", choices=["kernels", "fmus", "scenarios", "monolithic"], action="append")
     args = ap.parse_args(argv)
-    paper_T, practical_T, plant_T = (0.05, 1.0, 2.0) if args.quick else (20.0, 20.0, 20.0) if args.full else (1.0, 20.0, 20.0)
+    if args.quick:
+        horizons, mono_T = {"paper_wAFA": 0.2, "practical_wAFA": 2.0}, 2.0
+    elif args.full:
+        horizons, mono_T = {"paper_wAFA": 20.0, "practical_wAFA": 20.0}, 20.0
+    else:
+        horizons, mono_T = {"paper_wAFA": 2.0, "practical_wAFA": 20.0}, 20.0
+    only = set(args.only or ["kernels", "fmus", "scenarios", "monolithic"])
     tmp = Path(tempfile.mkdtemp(prefix="bench_"))
+    figures = {"machine": f"{platform.node()} {platform.machine()}, python {platform.python_version()}, "
+                          f"numpy {np.__version__}", "horizons": horizons, "repeats": args.repeats}
     try:
         from orchestrator import scenarios
         fmu_dir = args.fmu_dir
@@ -355,20 +449,22 @@ def main(argv=None):
             build_all(out_dir=fmu_dir, quiet=True)
         ssp_dir = tmp / "ssp"
         scenarios.build_ssps(fmu_dir, ssp_dir)
-        import platform
-        print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}, "
-              f"horizons: paper {paper_T:g} s, practical {practical_T:g} s, plant-only {plant_T:g} s")
-        only = set(args.only or ["plant", "controllers", "scenarios"])
-        if "plant" in only:
-            bench_plant(fmu_dir, plant_T)
-        if "controllers" in only:
-            bench_controllers(fmu_dir)
+        print(figures["machine"] + f"; horizons {horizons}, monolithic {mono_T:g} s, repeats {args.repeats}")
+        twins = build_twins(fmu_dir, tmp / "twins") if only & {"fmus", "scenarios"} else {}
+        if "kernels" in only:
+            figures["kernels"] = bench_kernels()
+        if "fmus" in only:
+            figures["fmu_calls"] = bench_fmu_calls(fmu_dir, twins)
+        cosim20 = None
         if "scenarios" in only:
-            if not args.skip_paper:
-                bench_scenario("paper_wAFA", ssp_dir, paper_T)
-            bench_scenario("practical_wAFA", ssp_dir, practical_T)
+            figures["scenarios"] = bench_scenarios(ssp_dir, twins, horizons, args.repeats)
+            cosim20 = figures["scenarios"]["paper_wAFA"]["wall20_s"]
+        if "monolithic" in only:
+            figures["monolithic"] = bench_monolithic(mono_T, cosim20 if cosim20 else float("nan"))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    if args.json:
+        args.json.write_text(json.dumps(figures, indent=1))
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from plant import native
+from plant.fmu_parameters import FmuParameter, ParameterTable
 
 SOURCE = Path(__file__).resolve().parent / "kernel.c"
 STEM = "srcontrollers"
@@ -24,6 +25,16 @@ _dp = ctypes.POINTER(ctypes.c_double)
 def library():
     """(ctypes library or None, why) for the controllers' kernel."""
     return native.load(STEM, SOURCE)
+
+
+def kernel_switch(what: str) -> ParameterTable:
+    """The `compiled_kernels` parameter of an FMU whose per-call math has a compiled kernel; its
+    start value says whether the FMU carries one (inside an FMU, library() finds it only if the
+    build compiled it)."""
+    return ParameterTable([FmuParameter(
+        "compiled_kernels", "compiled_kernels", None, "1",
+        f"Compute {what} with the compiled kernel this FMU carries (start value true: it carries one for the "
+        "platform it was built on); false: the numpy reference path", library()[0] is not None, kind="boolean")])
 
 
 def _dbl(a):

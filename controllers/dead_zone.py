@@ -18,7 +18,7 @@ from typing import Tuple
 
 import numpy as np
 
-from plant.parameters import ParameterError
+from plant.fmu_parameters import FmuParameter, ParameterError, ParameterTable
 
 ARRANGEMENTS = ("slow_command", "joint_command")
 
@@ -29,10 +29,10 @@ def _tuple(name, value, n=None):
     try:
         value = tuple(float(v) for v in value)
     except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name}={value!r}: expected numbers") from exc
+        raise ParameterError(name, value, "expected numbers") from exc
     for i, v in enumerate(value):
         if not math.isfinite(v):
-            raise ParameterError(f"{name}[{i}]={v!r}: must be finite")
+            raise ParameterError(name, v, "must be finite", index=i)
     return value
 
 
@@ -66,34 +66,56 @@ class DeadZoneParameters:
             else:
                 n = len(cv.DEAD_ZONE_B_L)
         if isinstance(n, bool) or not float(n).is_integer() or n < 1:
-            raise ParameterError(f"n_joints={n!r}: must be an integer >= 1")
+            raise ParameterError("n_joints", n, "must be an integer >= 1")
         n = int(n)
         set_("n_joints", n)
         for name, default in defaults.items():
             v = getattr(self, name)
             v = default if v is None else v
             if not isinstance(v, (int, float)) and len(tuple(v)) != n:
-                raise ParameterError(f"{name}={v!r}: expected {n} values (one per joint)")
+                raise ParameterError(name, v, f"expected {n} values (one per joint)")
             set_(name, _tuple(name, v, n))
         arr = cv.DEAD_ZONE_ARRANGEMENT if self.arrangement is None else self.arrangement
         if arr not in ARRANGEMENTS:
-            raise ParameterError(f"arrangement={arr!r}: must be one of {ARRANGEMENTS}")
+            raise ParameterError("arrangement", arr, f"must be one of {ARRANGEMENTS}")
         set_("arrangement", arr)
         for i, v in enumerate(self.b_l):
             if not v < 0:
-                raise ParameterError(f"b_l[{i}]={v!r}: must be < 0 (left width, Eq. 21)")
+                raise ParameterError("b_l", v, "must be < 0 (left width, Eq. 21)", index=i)
         for i, v in enumerate(self.b_r):
             if not v > 0:
-                raise ParameterError(f"b_r[{i}]={v!r}: must be > 0 (right width, Eq. 21)")
+                raise ParameterError("b_r", v, "must be > 0 (right width, Eq. 21)", index=i)
         for name in ("m_l", "m_r"):
             for i, v in enumerate(getattr(self, name)):
                 if not v > 0:
-                    raise ParameterError(f"{name}[{i}]={v!r}: must be > 0 (slope, Eq. 21)")
+                    raise ParameterError(name, v, "must be > 0 (slope, Eq. 21)", index=i)
         # numpy copies for the hot path
         set_("_bl", np.array(self.b_l))
         set_("_br", np.array(self.b_r))
         set_("_ml", np.array(self.m_l))
         set_("_mr", np.array(self.m_r))
+
+    @classmethod
+    def from_fmu_parameters(cls, fields: dict, n_joints: int) -> "DeadZoneParameters":
+        """From `dead_zone_table(n_joints).fields(values)`."""
+        return cls(n_joints=n_joints, **fields)
+
+
+def dead_zone_table(n_joints: int) -> ParameterTable:
+    """The DeadZoneActuator FMU's parameters: per joint j the widths b_lj, b_rj and slopes
+    m_lj, m_rj (controllers/chosen_values.py defaults) and the arrangement (an integer code)."""
+    d = DeadZoneParameters(n_joints=n_joints)
+    rows = []
+    for j in range(1, n_joints + 1):
+        k = j - 1
+        rows += [FmuParameter(f"b_l{j}", "b_l", k, "N.m", f"Left width of joint {j}'s dead zone (< 0)", d.b_l[k]),
+                 FmuParameter(f"b_r{j}", "b_r", k, "N.m", f"Right width of joint {j}'s dead zone (> 0)", d.b_r[k]),
+                 FmuParameter(f"m_l{j}", "m_l", k, "1", f"Left slope of joint {j}'s dead zone (> 0)", d.m_l[k]),
+                 FmuParameter(f"m_r{j}", "m_r", k, "1", f"Right slope of joint {j}'s dead zone (> 0)", d.m_r[k])]
+    rows.append(FmuParameter("arrangement", "arrangement", None, "1",
+                             "Dead zone on 0: the slow command only (Eqs. 13, 19); 1: the whole joint command",
+                             d.arrangement, kind="integer", choices=ARRANGEMENTS))
+    return ParameterTable(rows)
 
 
 def dead_zone(tau_r, p: DeadZoneParameters) -> np.ndarray:

@@ -23,7 +23,8 @@ from typing import Optional
 import numpy as np
 
 from plant import table1
-from plant.parameters import ParameterError, PlantParameters
+from plant.fmu_parameters import FmuParameter, ParameterError, ParameterTable, positive
+from plant.parameters import PlantParameters, plant_table
 
 from . import chosen_values as cv
 from .fuzzy import FuzzyBasis
@@ -46,20 +47,18 @@ def evenly_spaced_centres(n_rules: int, lo: float = cv.FUZZY_CENTRE_RANGE[0],
     return tuple(np.linspace(lo, hi, n_rules)) if n_rules > 1 else ((lo + hi) / 2,)
 
 
-def _positive(name, value):
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name}={value!r}: expected a number") from exc
-    if not (math.isfinite(v) and v > 0):
-        raise ParameterError(f"{name}={value!r}: must be finite and > 0")
-    return v
-
-
 @dataclass(frozen=True)
 class SlowControllerParameters:
-    """Gains of Eqs. 25-36 (Table 1), eta2 and the fuzzy rules (chosen_values), the nominal
-    model, and the DSC-wAFA / DSC-woAFA switch. Validated: errors name the field."""
+    """Gains of Eqs. 25-36 (Table 1), eta2 and the fuzzy rules (chosen_values), the plant the
+    controller is for and its nominal-model errors, and the DSC-wAFA / DSC-woAFA switch.
+    Validated: errors name the field.
+
+    plant: the controlled plant (default Table 1); the nominal model of Eq. 20 is that plant
+    with m0, rho scaled by nominal_mass_factor and J0 by nominal_inertia_factor
+    (`nominal_plant`), so a plant parameter changes the controller's model with the plant.
+    fuzzy_centres: None puts n_rules scalar centres evenly over [fuzzy_centre_min,
+    fuzzy_centre_max]; or explicit centres, shape (n_rules,) or (n_rules, 4 (n + 1)).
+    """
 
     c1: float = table1.C1
     c2: float = table1.C2
@@ -69,55 +68,121 @@ class SlowControllerParameters:
     lambda1: float = table1.LAMBDA1
     lambda2: float = table1.LAMBDA2
     n_rules: int = table1.N_RULES
-    fuzzy_centres: object = None          # None: n_rules scalars evenly over FUZZY_CENTRE_RANGE
+    fuzzy_centre_min: float = cv.FUZZY_CENTRE_RANGE[0]
+    fuzzy_centre_max: float = cv.FUZZY_CENTRE_RANGE[1]
+    fuzzy_centres: object = None
     fuzzy_widths: object = cv.FUZZY_WIDTH
     use_approximator: bool = True
-    nominal_plant: Optional[PlantParameters] = None
+    plant: Optional[PlantParameters] = None
+    nominal_mass_factor: float = cv.NOMINAL_MASS_FACTOR
+    nominal_inertia_factor: float = cv.NOMINAL_INERTIA_FACTOR
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)
-        for name in ("c1", "c2", "eta2", "beta1", "lambda1", "lambda2"):
-            set_(name, _positive(name, getattr(self, name)))
+        for name in ("c1", "c2", "eta2", "beta1", "lambda1", "lambda2", "nominal_mass_factor",
+                     "nominal_inertia_factor"):
+            set_(name, positive(name, getattr(self, name)))
         nr = self.n_rules
         if isinstance(nr, bool) or not isinstance(nr, (int, np.integer)) or nr < 1:
-            raise ParameterError(f"n_rules={nr!r}: must be an integer >= 1")
+            raise ParameterError("n_rules", nr, "must be an integer >= 1 (Table 1: 5)")
         set_("n_rules", int(nr))
-        nom = nominal_plant_parameters() if self.nominal_plant is None else self.nominal_plant
-        if not isinstance(nom, PlantParameters):
-            raise ParameterError(f"nominal_plant={nom!r}: must be a PlantParameters")
-        set_("nominal_plant", nom)
-        n1 = nom.n_links + 1
+        plant = PlantParameters() if self.plant is None else self.plant
+        if not isinstance(plant, PlantParameters):
+            raise ParameterError("plant", plant, "must be a PlantParameters")
+        set_("plant", plant)
+        n1 = plant.n_links + 1
         b2 = self.beta2
         if np.ndim(b2) == 0:
-            b2 = (_positive("beta2", b2),) * n1
+            b2 = (positive("beta2", b2),) * n1
         else:
-            b2 = tuple(_positive(f"beta2[{i}]", v) for i, v in enumerate(b2))
+            b2 = tuple(positive("beta2", v, index=i) for i, v in enumerate(b2))
             if len(b2) != n1:
-                raise ParameterError(f"beta2={self.beta2!r}: expected a scalar or {n1} values")
+                raise ParameterError("beta2", self.beta2, f"expected a scalar or {n1} values")
         set_("beta2", b2)
+        for name in ("fuzzy_centre_min", "fuzzy_centre_max"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v):
+                raise ParameterError(name, v, "must be finite")
+            set_(name, v)
         if self.fuzzy_centres is None:
-            centres = evenly_spaced_centres(self.n_rules)
+            centres = evenly_spaced_centres(self.n_rules, self.fuzzy_centre_min, self.fuzzy_centre_max)
         else:
             centres = self.fuzzy_centres
         try:
             arr = np.asarray(centres, dtype=float)
         except (TypeError, ValueError) as exc:
-            raise ParameterError(f"fuzzy_centres={centres!r}: expected numbers") from exc
+            raise ParameterError("fuzzy_centres", centres, "expected numbers") from exc
         if arr.ndim not in (1, 2) or arr.shape[0] != self.n_rules:
-            raise ParameterError(f"fuzzy_centres shape {arr.shape}: expected ({self.n_rules},) or "
-                                 f"({self.n_rules}, {4 * n1})")
+            raise ParameterError("fuzzy_centres", text=f"fuzzy_centres shape {arr.shape}: expected ({self.n_rules},) "
+                                 f"or ({self.n_rules}, {4 * n1})")
         if arr.ndim == 2 and arr.shape[1] != 4 * n1:
-            raise ParameterError(f"fuzzy_centres shape {arr.shape}: expected ({self.n_rules}, {4 * n1})")
+            raise ParameterError("fuzzy_centres", text=f"fuzzy_centres shape {arr.shape}: expected "
+                                 f"({self.n_rules}, {4 * n1})")
+        if not np.all(np.isfinite(arr)):
+            raise ParameterError("fuzzy_centres", centres, "must be finite")
         set_("fuzzy_centres", tuple(map(tuple, arr)) if arr.ndim == 2 else tuple(arr))
         w = np.asarray(self.fuzzy_widths, dtype=float)
         if not (np.all(np.isfinite(w)) and np.all(w > 0)):
-            raise ParameterError(f"fuzzy_widths={self.fuzzy_widths!r}: must be finite and > 0")
+            raise ParameterError("fuzzy_widths", self.fuzzy_widths, "must be finite and > 0")
         set_("fuzzy_widths", float(w) if w.ndim == 0 else (tuple(map(tuple, w)) if w.ndim == 2 else tuple(w)))
         set_("use_approximator", bool(self.use_approximator))
 
     @property
+    def nominal_plant(self) -> PlantParameters:
+        """The nominal model's plant (Eq. 20)."""
+        return nominal_plant_parameters(self.plant, self.nominal_mass_factor, self.nominal_inertia_factor)
+
+    @property
     def n_links(self) -> int:
-        return self.nominal_plant.n_links
+        return self.plant.n_links
+
+    @classmethod
+    def from_fmu_parameters(cls, fields: dict, modes) -> "SlowControllerParameters":
+        """From `slow_table(modes).fields(values)`."""
+        fields = dict(fields)
+        try:
+            plant = PlantParameters.from_fmu_parameters(fields.pop("plant"), modes)
+        except ParameterError as exc:
+            raise exc.within("plant") from None
+        return cls(plant=plant, **fields)
+
+
+# The plant fields the slow controller's nominal model (the rigid M_ss, h_ss) depends on.
+RIGID_PLANT_FIELDS = ("l0", "m0", "J0", "lengths", "rho", "hub_mass", "hub_inertia")
+
+
+def slow_table(modes) -> ParameterTable:
+    """The SlowController FMU's parameters: the Table 1 gains, eta2, the fuzzy rules and the
+    nominal-model factors (chosen_values), the DSC-wAFA / DSC-woAFA switch, and the rigid
+    parameters of the controlled plant (plant/parameters.py names: an SSP or `--set plant.X`
+    binds them to the plant and to this controller alike)."""
+    d = SlowControllerParameters(plant=PlantParameters.for_structure(modes))
+    rows = [FmuParameter("c1", "c1", None, "1/s", "First surface gain c1 (Eq. 25, Table 1)", d.c1),
+            FmuParameter("c2", "c2", None, "N.m.s", "Second surface gain c2 (Eq. 34, Table 1; N m per rad/s)", d.c2),
+            FmuParameter("eta2", "eta2", None, "s", "Filter time constant eta2 (Eq. 26)", d.eta2),
+            FmuParameter("beta1", "beta1", None, "1", "Adaptation gain beta1 = diag(beta1) (Eq. 35, Table 1)", d.beta1),
+            FmuParameter("beta2", "beta2", None, "1", "Adaptation gain beta2 = diag(beta2) (Eq. 36, Table 1)",
+                         d.beta2[0]),
+            FmuParameter("lambda1", "lambda1", None, "1/s", "Leakage of W_hat (Eq. 35, Table 1)", d.lambda1),
+            FmuParameter("lambda2", "lambda2", None, "1/s", "Leakage of mu_hat (Eq. 36, Table 1)", d.lambda2),
+            FmuParameter("n_rules", "n_rules", None, "1", "Number of fuzzy rules gamma (Table 1)", d.n_rules,
+                         kind="integer"),
+            FmuParameter("use_approximator", "use_approximator", None, "1",
+                         "Adaptive fuzzy approximator on (DSC-wAFA) or off (DSC-woAFA)", True, kind="boolean"),
+            FmuParameter("fuzzy_centre_min", "fuzzy_centre_min", None, "1",
+                         "Centre of the first fuzzy rule (rules evenly spaced)", d.fuzzy_centre_min),
+            FmuParameter("fuzzy_centre_max", "fuzzy_centre_max", None, "1", "Centre of the last fuzzy rule",
+                         d.fuzzy_centre_max),
+            FmuParameter("fuzzy_width", "fuzzy_widths", None, "1", "Width b of every Gaussian membership (Eq. 31)",
+                         d.fuzzy_widths),
+            FmuParameter("nominal_mass_factor", "nominal_mass_factor", None, "1",
+                         "Nominal/true ratio of m0 and rho in M_ss_hat", d.nominal_mass_factor),
+            FmuParameter("nominal_inertia_factor", "nominal_inertia_factor", None, "1",
+                         "Nominal/true ratio of J0 in M_ss_hat", d.nominal_inertia_factor)]
+    plant_rows = [e for e in plant_table(modes, prefix="plant.", of=" of the controlled plant (nominal model)",
+                                         damping=False)
+                  if e.field.split(".", 1)[1] in RIGID_PLANT_FIELDS]
+    return ParameterTable(rows + plant_rows)
 
 
 def _int_exp(a: float, b: float, h: float) -> float:
@@ -137,7 +202,7 @@ class SlowController:
     def __init__(self, params: SlowControllerParameters | None = None, n_links: int | None = None):
         self.params = p = SlowControllerParameters() if params is None else params
         if n_links is not None and n_links != p.n_links:
-            raise ParameterError(f"n_links={n_links!r}: the nominal plant has {p.n_links} links")
+            raise ParameterError("n_links", n_links, f"the nominal plant has {p.n_links} links")
         n1 = p.n_links + 1
         self.n_q = n1
         self.n_rules = g = p.n_rules

@@ -19,14 +19,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 from scipy.linalg import expm, lapack, solve_continuous_are, solve_discrete_are
 
 from plant import table1
 from plant.model import SpaceRobotModel
-from plant.parameters import ParameterError, PlantParameters
+from plant.fmu_parameters import FmuParameter, ParameterError, ParameterTable
+from plant.parameters import PlantParameters, plant_table
 from plant.singular_perturbation import RigidModel
 
 from . import chosen_values as cv
@@ -89,30 +90,30 @@ def _weight(name, value, size, definite):
     elif M.ndim == 1:
         M = np.diag(M)
     if M.shape != (size, size):
-        raise ParameterError(f"{name}: shape {M.shape}, expected ({size}, {size})")
+        raise ParameterError(name, reason=f"shape {M.shape}, expected ({size}, {size})")
     if not np.all(np.isfinite(M)):
-        raise ParameterError(f"{name}={value!r}: must be finite")
+        raise ParameterError(name, value, "must be finite")
     if not np.allclose(M, M.T, rtol=1e-12, atol=1e-14 * max(1.0, np.abs(M).max())):
-        raise ParameterError(f"{name}: must be symmetric")
+        raise ParameterError(name, reason="must be symmetric")
     ev = np.linalg.eigvalsh(M)
     tol = 1e-12 * max(1.0, np.abs(ev).max())
     if definite and ev.min() <= tol:
-        raise ParameterError(f"{name}: must be positive definite (min eigenvalue {ev.min():.3g})")
+        raise ParameterError(name, reason=f"must be positive definite (min eigenvalue {ev.min():.3g})")
     if not definite and ev.min() < -tol:
-        raise ParameterError(f"{name}: must be positive semi-definite (min eigenvalue {ev.min():.3g})")
+        raise ParameterError(name, reason=f"must be positive semi-definite (min eigenvalue {ev.min():.3g})")
     return M
 
 
 @dataclass(frozen=True)
 class FastControllerParameters:
     """LQR weights (Table 1: Q = I, R = I), the design and its sample period, gain scheduling,
-    and the model the gain is computed from.
+    the design configuration, and the plant the gain is computed from.
 
-    nominal_plant defaults to the TRUE plant (Table 1): the vibration controller is designed
-    from the flexible model (stiffnesses, mode shapes, N blocks, eps), which the paper treats
+    plant defaults to Table 1's: the vibration controller is designed from the flexible model
+    of the plant it controls (stiffnesses, mode shapes, N blocks, eps), which the paper treats
     as known; the paper's robustness claim concerns the slow controller's inertia parameters.
-    reschedule_interval: 0 = gain fixed at the design configuration, > 0 = recomputed at the
-    current q every reschedule_interval seconds (gain scheduling).
+    reschedule_interval: 0 = gain fixed at q_design, > 0 = recomputed at the current q every
+    reschedule_interval seconds (gain scheduling).
     """
 
     Q: object = table1.LQR_Q
@@ -120,16 +121,24 @@ class FastControllerParameters:
     design: str = "continuous"
     sample_period: float = cv.FAST_SAMPLE_PERIOD
     reschedule_interval: float = 0.0
-    nominal_plant: Optional[PlantParameters] = None
+    q_design: Tuple[float, ...] = table1.Q_DESIRED
+    plant: Optional[PlantParameters] = None
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)
-        nom = PlantParameters() if self.nominal_plant is None else self.nominal_plant
+        nom = PlantParameters() if self.plant is None else self.plant
         if not isinstance(nom, PlantParameters):
-            raise ParameterError(f"nominal_plant={nom!r}: must be a PlantParameters")
-        set_("nominal_plant", nom)
+            raise ParameterError("plant", nom, "must be a PlantParameters")
+        set_("plant", nom)
         if self.design not in DESIGNS:
-            raise ParameterError(f"design={self.design!r}: must be one of {DESIGNS}")
+            raise ParameterError("design", self.design, f"must be one of {DESIGNS}")
+        qd = tuple(float(v) for v in self.q_design)
+        if len(qd) != nom.n_links + 1:
+            raise ParameterError("q_design", qd, f"expected {nom.n_links + 1} values")
+        for i, v in enumerate(qd):
+            if not math.isfinite(v):
+                raise ParameterError("q_design", v, "must be finite", index=i)
+        set_("q_design", qd)
         nd = sum(nom.modes) + 1
         n1 = nom.n_links + 1
         Qm = _weight("Q", self.Q, 2 * nd, definite=False)
@@ -143,18 +152,42 @@ class FastControllerParameters:
             try:
                 v = float(v)
             except (TypeError, ValueError) as exc:
-                raise ParameterError(f"{name}={v!r}: expected a number") from exc
+                raise ParameterError(name, v, "expected a number") from exc
             if not math.isfinite(v) or v < 0 or (name == "sample_period" and v == 0):
-                raise ParameterError(f"{name}={v!r}: must be finite and {'> 0' if name == 'sample_period' else '>= 0'}")
+                raise ParameterError(name, v, f"must be finite and {'> 0' if name == 'sample_period' else '>= 0'}")
             set_(name, v)
 
-    @property
-    def Q_matrix(self) -> np.ndarray:
-        return self._Qm.copy()
+    @classmethod
+    def from_fmu_parameters(cls, fields: dict, modes) -> "FastControllerParameters":
+        """From `fast_table(modes).fields(values)`."""
+        fields = dict(fields)
+        try:
+            plant = PlantParameters.from_fmu_parameters(fields.pop("plant"), modes)
+        except ParameterError as exc:
+            raise exc.within("plant") from None
+        return cls(plant=plant, **fields)
 
-    @property
-    def R_matrix(self) -> np.ndarray:
-        return self._Rm.copy()
+
+def fast_table(modes) -> ParameterTable:
+    """The FastController FMU's parameters: the LQR weights (Table 1), the design (an integer
+    code) and its sample period, gain scheduling, the design configuration (Table 1 q_d), and
+    the physical parameters of the controlled plant the gain is designed on (plant/parameters.py
+    names: an SSP or `--set plant.X` binds them to the plant and to this controller alike)."""
+    d = FastControllerParameters(plant=PlantParameters.for_structure(modes))
+    rows = [FmuParameter("Q", "Q", None, "1", "State weight: Q = diag(Q) (Eq. 56, Table 1)", d.Q),
+            FmuParameter("R", "R", None, "1", "Control weight: R = diag(R) (Eq. 56, Table 1)", d.R),
+            FmuParameter("design", "design", None, "1",
+                         "LQR design: 0 continuous (the paper's), 1 discrete for sample_period (ZOH)", d.design,
+                         kind="integer", choices=DESIGNS),
+            FmuParameter("sample_period", "sample_period", None, "s",
+                         "Sample period of the discrete design (use the communication step)", d.sample_period),
+            FmuParameter("reschedule_interval", "reschedule_interval", None, "s",
+                         "Gain recomputed every this many seconds (0: fixed)", d.reschedule_interval)]
+    rows += [FmuParameter(f"q_design{i}", "q_design", i, "rad", f"q{i} of the design configuration (Table 1 q_d)",
+                          d.q_design[i]) for i in range(len(d.q_design))]
+    plant_rows = list(plant_table(modes, prefix="plant.", of=" of the controlled plant (LQR design model)",
+                                  damping=False))
+    return ParameterTable(rows + plant_rows)
 
 
 class FastController:
@@ -164,7 +197,7 @@ class FastController:
 
     def __init__(self, params: FastControllerParameters | None = None, q_design=None):
         self.params = p = FastControllerParameters() if params is None else params
-        self.model = SpaceRobotModel(p.nominal_plant)
+        self.model = SpaceRobotModel(p.plant)
         self.rigid = RigidModel(self.model)
         lay = self.model.layout
         self.n_q = lay.n_q
@@ -177,7 +210,7 @@ class FastController:
             raise ValueError("K_tilde is expected diagonal (modal stiffness)")
         self._inv_Ktilde = 1.0 / np.diag(Kt)
         self.manifold = SlowManifoldModel(self.model)
-        q_design = np.asarray(table1.Q_DESIRED if q_design is None else q_design, float)
+        q_design = np.asarray(p.q_design if q_design is None else q_design, float)
         self.q_design = q_design
         self._next_reschedule = p.reschedule_interval if p.reschedule_interval > 0 else math.inf
         self.n_reschedules = 0

@@ -9,7 +9,7 @@ from typing import Tuple
 import numpy as np
 
 from plant import table1
-from plant.parameters import ParameterError
+from plant.fmu_parameters import FmuParameter, ParameterError, ParameterTable
 
 from . import chosen_values as cv
 
@@ -32,18 +32,42 @@ class ReferenceParameters:
             try:
                 v = tuple(float(x) for x in v)
             except (TypeError, ValueError) as exc:
-                raise ParameterError(f"{name}={v!r}: expected numbers") from exc
-            if not all(math.isfinite(x) for x in v):
-                raise ParameterError(f"{name}={v!r}: must be finite")
+                raise ParameterError(name, v, "expected numbers") from exc
+            for i, x in enumerate(v):
+                if not math.isfinite(x):
+                    raise ParameterError(name, x, "must be finite", index=i)
             object.__setattr__(self, name, v)
         if len(self.q_start) != len(self.q_desired):
-            raise ParameterError(f"q_start={self.q_start!r}: expected {len(self.q_desired)} values")
+            raise ParameterError("q_start", self.q_start, f"expected {len(self.q_desired)} values")
         if self.profile not in PROFILES:
-            raise ParameterError(f"profile={self.profile!r}: must be one of {PROFILES}")
-        d = float(self.duration)
+            raise ParameterError("profile", self.profile, f"must be one of {PROFILES}")
+        try:
+            d = float(self.duration)
+        except (TypeError, ValueError):
+            raise ParameterError("duration", self.duration, "expected a number") from None
         if not (math.isfinite(d) and d > 0):
-            raise ParameterError(f"duration={self.duration!r}: must be finite and > 0")
+            raise ParameterError("duration", self.duration, "must be finite and > 0")
         object.__setattr__(self, "duration", d)
+
+    @classmethod
+    def from_fmu_parameters(cls, fields: dict) -> "ReferenceParameters":
+        """From `reference_table(n1).fields(values)`."""
+        return cls(**fields)
+
+
+def reference_table(n1: int) -> ParameterTable:
+    """The Reference FMU's parameters: q_desired_i (Table 1 q_d), q_start_i (Table 1 q(0)), the
+    profile (an integer code) and the quintic's duration (controllers/chosen_values.py)."""
+    d = ReferenceParameters()
+    rows = [FmuParameter(f"q_desired{i}", "q_desired", i, "rad", f"Desired final q{i} (Table 1 q_d)", d.q_desired[i])
+            for i in range(n1)]
+    rows += [FmuParameter(f"q_start{i}", "q_start", i, "rad", f"Start of the quintic profile for q{i}", d.q_start[i])
+             for i in range(n1)]
+    rows += [FmuParameter("profile", "profile", None, "1",
+                          "Reference profile: 0 constant set-point q_d, 1 quintic from q_start to q_d", d.profile,
+                          kind="integer", choices=PROFILES),
+             FmuParameter("duration", "duration", None, "s", "Duration of the quintic profile", d.duration)]
+    return ParameterTable(rows)
 
 
 class Reference:

@@ -32,7 +32,6 @@ from __future__ import annotations
 import copy
 import math
 import pickle
-import re
 import traceback
 from typing import Callable, Dict, Iterable, List, Optional, Sequence
 from xml.etree.ElementTree import Element
@@ -47,6 +46,7 @@ from pythonfmu.variables import Boolean, Integer, Real
 from fmus import model_description
 from fmus.model_description import UNIT_DEFINITIONS
 from fmus.pythonfmu_compat import FMI_ENTRY_POINTS, fmi_entry, install_entry_points, reraise_from_entry
+from plant.fmu_parameters import ParameterTable
 
 
 class StepFailure(Exception):
@@ -60,9 +60,6 @@ class _InvalidState:
     def __init__(self, reason: str):
         self.reason = reason
 
-
-_INDEXED_FIELD = re.compile(r"^(\w+)\[(\d+)\]=")
-_PLAIN_FIELD = re.compile(r"^(\w+)=")
 
 
 class SpaceRobotSlave(Fmi2Slave):
@@ -87,6 +84,7 @@ class SpaceRobotSlave(Fmi2Slave):
         self._output_deps: Dict[str, List[str]] = {}
         self._initial_deps: Dict[str, Optional[List[str]]] = {}
         self._parameters: List[str] = []
+        self._table = ParameterTable([])
         self._inputs: List[str] = []
         self._input_vrs: List[int] = []
         self._input_index: Dict[int, int] = {}
@@ -124,6 +122,24 @@ class SpaceRobotSlave(Fmi2Slave):
                               variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
                               getter=lambda n=name: getattr(self, n),
                               setter=lambda v, n=name: self._set_parameter(n, float(v)))
+
+    def register_table(self, table: ParameterTable):
+        """Register every entry of a parameter table (plant/fmu_parameters.py) as a parameter:
+        name, unit, description and start value come from the table."""
+        for e in table:
+            if e.kind == "real":
+                self.add_parameter(e.name, e.start, e.unit, e.description)
+            else:
+                self.add_switch(e.name, e.start, e.description, kind=e.kind)
+        self._table = self._table + table
+
+    def parameter_values(self) -> Dict[str, object]:
+        """{FMU parameter: current value} of the registered table."""
+        return {name: getattr(self, name) for name in self._table.names}
+
+    def parameter_fields(self) -> Dict[str, object]:
+        """The models' keyword arguments from the current values (ParameterTable.fields)."""
+        return self._table.fields(self.parameter_values())
 
     def _set_parameter(self, name, value):
         setattr(self, name, value)
@@ -303,7 +319,7 @@ class SpaceRobotSlave(Fmi2Slave):
             self._build()
             self._reset_state()
         except Exception as exc:  # parameter errors name the FMU parameter
-            why = self._fmu_parameter_message(str(exc))
+            why = self._fmu_parameter_message(exc)
             if not isinstance(exc, ValueError):
                 why = f"{type(exc).__name__}: {why}"
             # Refused by an error log, not by an exception: pythonfmu would turn it into
@@ -323,26 +339,16 @@ class SpaceRobotSlave(Fmi2Slave):
         out = getattr(self, "out", None)
         self._good_out = out.tolist() if isinstance(out, np.ndarray) and self._feedthrough else None
 
-    # FMU parameter names of the pure models' indexed fields: {field: [name of index 0, ...]}
-    def _field_aliases(self) -> Dict[str, Sequence[str]]:
-        return {}
-
     def _check_parameters_finite(self):
         for name in self._parameters:
             v = getattr(self, name)
             if isinstance(v, float) and not math.isfinite(v):
                 raise ValueError(f"{name}={v!r}: must be finite")
 
-    def _fmu_parameter_message(self, message: str) -> str:
-        """'lengths[0]=-1.0: must be > 0' -> 'l1=-1.0: must be > 0' (the FMU's parameter)."""
-        aliases = self._field_aliases()
-        m = _INDEXED_FIELD.match(message)
-        if m and m.group(1) in aliases and int(m.group(2)) < len(aliases[m.group(1)]):
-            return f"{aliases[m.group(1)][int(m.group(2))]}={message[m.end():]}"
-        m = _PLAIN_FIELD.match(message)
-        if m and m.group(1) in aliases and len(aliases[m.group(1)]) == 1:
-            return f"{aliases[m.group(1)][0]}={message[m.end():]}"
-        return message
+    def _fmu_parameter_message(self, exc: Exception) -> str:
+        """The error with the model's field replaced by the FMU parameter it comes from
+        ('plant.lengths[0]=-1.0: must be > 0' -> 'l1=-1.0: must be > 0')."""
+        return self._table.fmu_message(exc)
 
     def _input_summary(self, limit: int = 6) -> str:
         items = [f"{n}={self.u[i]:.3g}" for i, n in enumerate(self._inputs)]
@@ -365,7 +371,7 @@ class SpaceRobotSlave(Fmi2Slave):
                 except Exception as exc:    # reported again, as an error, when initialization ends
                     self._preview_broken = True
                     self.log(f"{self.instance_name}: outputs not computable yet: "
-                             f"{self._fmu_parameter_message(str(exc))}", Fmi2Status.warning)
+                             f"{self._fmu_parameter_message(exc)}", Fmi2Status.warning)
                     try:
                         self._reset_state()     # states from their start values if these are valid
                     except Exception as exc2:

@@ -3,23 +3,23 @@ controllers/lqr.py).
 
 Inputs q, dq, xi, dxi, chi, dchi (plant) and tau_c (slow command); outputs tau_f = -K P
 (Eq. 57), direct feedthrough. The gain is computed when initialization ends at q_design
-(default: the reference's final configuration q_d), by the paper's continuous-time LQR
-(`design` 0) or a discrete-time LQR for `sample_period` (`design` 1; set it to the
-communication step); `reschedule_interval` > 0 recomputes it along the trajectory. tau_f is
-computed by the compiled kernel (controllers/kernel.c) when the FMU carries one
-(`compiled_kernels`), else in numpy.
+(default: the reference's final configuration q_d), on the flexible model of the plant it
+controls (its physical parameters are this FMU's too: controllers/lqr.py `fast_table`), by the
+paper's continuous-time LQR (`design` 0) or a discrete-time LQR for `sample_period` (`design` 1;
+set it to the communication step); `reschedule_interval` > 0 recomputes it along the
+trajectory. tau_f is computed by the compiled kernel (controllers/kernel.c) when the FMU carries
+one (`compiled_kernels`), else in numpy.
 """
 from __future__ import annotations
 
 import numpy as np
-
 from pythonfmu.enums import Fmi2Status
 
 from controllers import compiled
-from controllers.lqr import DESIGNS, FastController as FastControllerModel, FastControllerParameters
+from controllers.lqr import FastController as FastControllerModel, FastControllerParameters, fast_table
 from fmus.base import SpaceRobotSlave, StepFailure
 from plant import table1
-from plant.parameters import ParameterError, PlantParameters, StateLayout
+from plant.parameters import StateLayout
 
 
 class FastController(SpaceRobotSlave):
@@ -30,32 +30,16 @@ class FastController(SpaceRobotSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         lay = self.layout = StateLayout(self.MODES)
-        n1, nd = lay.n_q, lay.n - lay.n_q
-        d = FastControllerParameters()
+        n1 = lay.n_q
         self.u = np.zeros(2 * lay.n + n1)
         self.out = np.zeros(n1)
         self._gain_state = None
         self._kernel = None
-        P = self.add_parameter
-        P("Q", d.Q, "1", "State weight: Q = diag(Q) (Eq. 56, Table 1)")
-        P("R", d.R, "1", "Control weight: R = diag(R) (Eq. 56, Table 1)")
-        self.add_switch("design", DESIGNS.index(d.design),
-                        "LQR design: 0 continuous (the paper's), 1 discrete for sample_period (ZOH)")
-        P("sample_period", d.sample_period, "s", "Sample period of the discrete design (use the communication step)")
-        P("reschedule_interval", d.reschedule_interval, "s", "Gain recomputed every this many seconds (0: fixed)")
-        for i in range(n1):
-            P(f"q_design{i}", table1.Q_DESIRED[i], "rad", f"q{i} of the design configuration (Table 1 q_d)")
-        self.add_switch("compiled_kernels", compiled.library()[0] is not None,
-                        "Compute with the compiled kernel this FMU carries (start value true: it carries one for "
-                        "the platform it was built on); false: the numpy reference path", kind="boolean")
+        self.register_table(fast_table(self.MODES))
+        self.register_table(compiled.kernel_switch("tau_f"))
         names = lay.names()
-        inputs = []
-        for k, name in enumerate(names):
-            unit = "rad" if k < n1 else "m"
-            inputs.append((name, unit, f"Measured {name}"))
-        for k, name in enumerate(names):
-            unit = "rad/s" if k < n1 else "m/s"
-            inputs.append((f"d{name}", unit, f"Measured d{name}/dt"))
+        inputs = [(name, "rad" if k < n1 else "m", f"Measured {name}") for k, name in enumerate(names)]
+        inputs += [(f"d{name}", "rad/s" if k < n1 else "m/s", f"Measured d{name}/dt") for k, name in enumerate(names)]
         inputs += [(f"tau_c{i}", "N.m", f"Slow command for q{i} (used for z_bar, Eq. 14)") for i in range(n1)]
         deps = self.add_inputs(inputs)
         for i in range(n1):
@@ -63,17 +47,11 @@ class FastController(SpaceRobotSlave):
                             array="out", index=i, depends_on=deps)
 
     def _build(self):
-        lay = self.layout
-        if self.design not in range(len(DESIGNS)):
-            raise ParameterError(f"design={self.design!r}: must be 0 (continuous) or 1 (discrete)")
-        params = FastControllerParameters(Q=self.Q, R=self.R, design=DESIGNS[self.design],
-                                          sample_period=self.sample_period,
-                                          reschedule_interval=self.reschedule_interval,
-                                          nominal_plant=PlantParameters.for_structure(self.MODES))
-        q_design = [getattr(self, f"q_design{i}") for i in range(lay.n_q)]
-        self.controller = FastControllerModel(params, q_design=q_design)
+        fields = self.parameter_fields()
+        compiled_kernels = fields.pop("compiled_kernels")
+        self.controller = FastControllerModel(FastControllerParameters.from_fmu_parameters(fields, self.MODES))
         self._kernel = None
-        if self.compiled_kernels:
+        if compiled_kernels:
             lib, why = compiled.library()
             if lib is None:
                 self.log(f"{self.instance_name}: {why}", Fmi2Status.warning)

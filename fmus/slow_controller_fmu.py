@@ -5,59 +5,39 @@ Inputs q, dq (plant) and qd, dqd (reference); outputs tau_c (Eq. 34, the command
 zone), direct feedthrough. Internal state v2d, W_hat, mu_hat, integrated over each step with the
 inputs held by the exact solution of Eqs. 26, 35, 36 (valid for any step size). The state is
 initialized (v2d(0) = v2~(0), Eq. 26) from the inputs at the first communication point.
-`use_approximator` false gives the paper's DSC-woAFA baseline. Output and update run in the
-compiled kernel (controllers/kernel.c) when the FMU carries one (`compiled_kernels`), else in
-numpy.
+`use_approximator` false gives the paper's DSC-woAFA baseline. Parameters: controllers/dsc.py
+`slow_table` (gains, fuzzy rules, nominal-model factors, the controlled plant's rigid
+parameters). Output and update run in the compiled kernel (controllers/kernel.c) when the FMU
+carries one (`compiled_kernels`), else in numpy.
 """
 from __future__ import annotations
 
 import numpy as np
-
 from pythonfmu.enums import Fmi2Status
 
-from controllers import chosen_values as cv
 from controllers import compiled
-from controllers.dsc import (SlowController as SlowControllerModel, SlowControllerParameters,
-                             evenly_spaced_centres, nominal_plant_parameters)
+from controllers.dsc import SlowController as SlowControllerModel, SlowControllerParameters, slow_table
 from fmus.base import SpaceRobotSlave, StepFailure
 from plant import table1
-from plant.parameters import ParameterError, PlantParameters
 
 
 class SlowController(SpaceRobotSlave):
     description = "Dynamic surface control with adaptive fuzzy approximator (Eqs. 24-36)"
-    N_Q = len(table1.Q_DESIRED)
+    MODES = table1.MODES
     state_attributes = ("x", "_started")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        n1 = self.N_Q
-        d = SlowControllerParameters()
+        n1 = len(self.MODES) + 1
+        self.N_Q = n1
         self.u = np.zeros(4 * n1)
         self.out = np.zeros(n1)
         self.x = np.zeros(0)            # [v2d, W_hat, mu_hat], sized by _build, updated in place
         self._scratch = np.zeros(0)
         self._started = False
         self._kernel = None
-        P = self.add_parameter
-        P("c1", d.c1, "1/s", "First surface gain c1 (Eq. 25, Table 1)")
-        P("c2", d.c2, "N.m.s", "Second surface gain c2 (Eq. 34, Table 1; N m per rad/s)")
-        P("eta2", d.eta2, "s", "Filter time constant eta2 (Eq. 26)")
-        P("beta1", d.beta1, "1", "Adaptation gain beta1 = diag(beta1) (Eq. 35, Table 1)")
-        P("beta2", d.beta2[0], "1", "Adaptation gain beta2 = diag(beta2) (Eq. 36, Table 1)")
-        P("lambda1", d.lambda1, "1/s", "Leakage of W_hat (Eq. 35, Table 1)")
-        P("lambda2", d.lambda2, "1/s", "Leakage of mu_hat (Eq. 36, Table 1)")
-        self.add_switch("n_rules", d.n_rules, "Number of fuzzy rules gamma (Table 1)")
-        self.add_switch("use_approximator", True, "Adaptive fuzzy approximator on (DSC-wAFA) or off (DSC-woAFA)",
-                        kind="boolean")
-        P("fuzzy_centre_min", cv.FUZZY_CENTRE_RANGE[0], "1", "Centre of the first fuzzy rule (rules evenly spaced)")
-        P("fuzzy_centre_max", cv.FUZZY_CENTRE_RANGE[1], "1", "Centre of the last fuzzy rule")
-        P("fuzzy_width", cv.FUZZY_WIDTH, "1", "Width b of every Gaussian membership (Eq. 31)")
-        P("nominal_mass_factor", cv.NOMINAL_MASS_FACTOR, "1", "Nominal/true ratio of m0 and rho in M_ss_hat")
-        P("nominal_inertia_factor", cv.NOMINAL_INERTIA_FACTOR, "1", "Nominal/true ratio of J0 in M_ss_hat")
-        self.add_switch("compiled_kernels", compiled.library()[0] is not None,
-                        "Compute with the compiled kernel this FMU carries (start value true: it carries one for "
-                        "the platform it was built on); false: the numpy reference path", kind="boolean")
+        self.register_table(slow_table(self.MODES))
+        self.register_table(compiled.kernel_switch("tau_c and the state update"))
         names = [(f"q{i}", "rad", f"Measured q{i}") for i in range(n1)]
         names += [(f"dq{i}", "rad/s", f"Measured dq{i}/dt") for i in range(n1)]
         names += [(f"qd{i}", "rad", f"Desired q{i}") for i in range(n1)]
@@ -67,30 +47,17 @@ class SlowController(SpaceRobotSlave):
             self.add_output(f"tau_c{i}", "N.m", f"Slow command for q{i} before the dead zone (Eq. 34)",
                             array="out", index=i, depends_on=deps)
 
-    def _field_aliases(self):
-        return {"fuzzy_widths": ["fuzzy_width"]}
-
     def _build(self):
-        n1 = self.N_Q
-        if self.n_rules < 1:
-            raise ParameterError(f"n_rules={self.n_rules!r}: must be an integer >= 1 (Table 1: 5)")
-        for name in ("nominal_mass_factor", "nominal_inertia_factor"):
-            if not getattr(self, name) > 0:
-                raise ParameterError(f"{name}={getattr(self, name)!r}: must be > 0")
-        true = PlantParameters.for_structure(table1.MODES if n1 == len(table1.Q_DESIRED) else (2,) * (n1 - 1))
-        nominal = nominal_plant_parameters(true, self.nominal_mass_factor, self.nominal_inertia_factor)
-        centres = evenly_spaced_centres(self.n_rules, self.fuzzy_centre_min, self.fuzzy_centre_max)
-        self.params = SlowControllerParameters(
-            c1=self.c1, c2=self.c2, eta2=self.eta2, beta1=self.beta1, beta2=self.beta2, lambda1=self.lambda1,
-            lambda2=self.lambda2, n_rules=self.n_rules, fuzzy_centres=centres, fuzzy_widths=self.fuzzy_width,
-            use_approximator=self.use_approximator, nominal_plant=nominal)
+        fields = self.parameter_fields()
+        compiled_kernels = fields.pop("compiled_kernels")
+        self.params = SlowControllerParameters.from_fmu_parameters(fields, self.MODES)
         self.controller = SlowControllerModel(self.params)
         n = self.controller.n_state
         if self.x.shape != (n,):
             self.x = np.zeros(n)
             self._scratch = np.zeros(n)
         self._kernel = None
-        if self.compiled_kernels:
+        if compiled_kernels:
             lib, why = compiled.library()
             if lib is None:
                 self.log(f"{self.instance_name}: {why}", Fmi2Status.warning)

@@ -21,13 +21,15 @@ from typing import Optional
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from controllers.dead_zone import DeadZoneParameters, actuator_output
+from controllers.dead_zone import DeadZoneParameters
 from controllers.dsc import SlowController, SlowControllerParameters
 from controllers.lqr import FastController, FastControllerParameters
 from controllers.reference import Reference, ReferenceParameters
 from plant import table1
-from plant.model import SpaceRobotModel
 from plant.parameters import PlantParameters
+from plant.setup import PlantSetup, plant_build
+
+from . import loop as closed_loop
 
 
 @dataclass
@@ -46,6 +48,16 @@ class MonolithicConfig:
     max_step: float = 0.05
     output_interval: float = 0.01
     compiled: Optional[bool] = None     # None: the compiled kernels when available; False: numpy
+
+    @classmethod
+    def from_scenario(cls, name: str, overrides=(), **solver) -> "MonolithicConfig":
+        """The continuous-time loop of a shipped scenario's models (its FMU parameters and the
+        `instance.variable=value` overrides, as `--set` takes them; orchestrator/loop.py)."""
+        c = closed_loop.components(closed_loop.scenario_parameters(name, overrides))
+        lay = c.layout
+        return cls(plant=c.plant.params, slow=c.slow.params, fast=c.fast.params, dead_zone=c.dead_zone,
+                   reference=c.reference.params, q0=c.plant.setup.x0[:lay.n_q], chi0=c.plant.setup.x0[lay.chi],
+                   **solver)
 
 
 @dataclass
@@ -96,13 +108,19 @@ class ClosedLoop:
 
     def __init__(self, cfg: MonolithicConfig):
         self.cfg = cfg
-        self.model = SpaceRobotModel(cfg.plant)
+        x0 = [0.0] * (sum(cfg.plant.modes) + cfg.plant.n_links + 2)
+        x0[:cfg.plant.n_links + 1] = cfg.q0
+        x0[-1] = cfg.chi0
+        plant = plant_build(cfg.plant, PlantSetup(x0=tuple(x0), v0=(0.0,) * len(x0)), compiled=False)
+        self.model = plant.model
         self.N = self.model.layout.n
         self.n_q = self.model.layout.n_q
         self.slow = SlowController(cfg.slow)
         self.ref = Reference(cfg.reference)
         qd_final = np.array(cfg.reference.q_desired)
         self.fast = FastController(cfg.fast, q_design=qd_final) if cfg.fast is not None else None
+        self.components = closed_loop.Components(plant, self.slow, self.fast, cfg.dead_zone, self.ref, {})
+        self._actuator = closed_loop.dead_zone_actuator(self.components)
         self.n_slow = self.slow.n_state
         self.n_y = 2 * self.N + self.n_slow + 1
         self._kernels = self._compiled_kernels(cfg.compiled)
@@ -141,20 +159,10 @@ class ClosedLoop:
     def torques(self, t, y):
         if self._kernels is not None:
             return self._torques_compiled(t, y)
-        N, n1 = self.N, self.n_q
-        x, v = y[:N], y[N:2 * N]
-        s = y[2 * N:2 * N + self.n_slow]
-        q, dq = x[:n1], v[:n1]
+        N = self.N
         qd, dqd, _ = self.ref.at(t)
-        tau_c = self.slow.output(s, q, dq, qd, dqd)
-        if self.fast is not None:
-            tau_f = self.fast.output(q, dq, x[n1:], v[n1:], tau_c)
-        else:
-            tau_f = np.zeros(n1)
-        if self.cfg.dead_zone is not None:
-            tau = actuator_output(tau_c, tau_f, self.cfg.dead_zone)
-        else:
-            tau = tau_c + tau_f
+        tau_c, tau_f, tau = closed_loop.chain(self.components, y[2 * N:2 * N + self.n_slow], y[:2 * N], qd, dqd,
+                                              self._actuator)
         return qd, dqd, tau_c, tau_f, tau
 
     def _torques_compiled(self, t, y):

@@ -1,11 +1,12 @@
 """The shipped scenarios: the paper's loop and a practical variant, each with DSC-wAFA and
 DSC-woAFA. Their SSDs live in orchestrator/ssd/ (generated from this file by
 `spacerobot ssd`, checked by a test); `spacerobot build` packs them with the FMUs into .ssp
-files that external masters (libcosim, OMSimulator) read unchanged.
+files that external masters (libcosim, Ecos) read unchanged.
 
-Connections follow CONVENTIONS.md: every input is connected to the one output of the same
+Connections follow docs/conventions.md: every input is connected to the one output of the same
 name (plant q0 -> slow controller q0, slow controller tau_c0 -> fast controller tau_c0 and
-actuator tau_c0, ...).
+actuator tau_c0, ...). A scenario sets a plant parameter once, on the plant; the SSD binds it
+to every component that models the plant as well (orchestrator/system.py).
 """
 from __future__ import annotations
 
@@ -15,18 +16,10 @@ from typing import Dict, List
 
 from plant import table1
 
-from .system import Connection, SystemSpec, pack_ssp, read_ssp, write_ssd
+from .loop import INSTANCES as COMPONENTS
+from .system import Connection, SystemSpec, pack_ssp, read_ssp, with_plant_copies, write_ssd
 
 SSD_DIR = Path(__file__).resolve().parent / "ssd"
-
-# instance name -> FMU model name
-COMPONENTS = {
-    "reference": "Reference",
-    "plant": "SpaceRobotPlant",
-    "slow_controller": "SlowController",
-    "fast_controller": "FastController",
-    "actuator": "DeadZoneActuator",
-}
 
 
 @dataclass(frozen=True)
@@ -43,6 +36,14 @@ class Scenario:
 PAPER_STEP = 5e-5
 PRACTICAL_STEP = 1e-3
 PRACTICAL_HUB_INERTIA = 0.05       # kg m^2 per joint: a small motor and gearbox rotor
+# The practical fast controller's control weight. With the gain designed on the plant it
+# controls (the hubs included), Table 1's R = 1 leaves the Jacobi loop (libcosim, Ecos) unstable
+# at 1 ms: its limit is 0.58 ms (Gauss-Seidel 2.08 ms), because the matched design no longer
+# cancels 70 % of the slow command (d tau_f / d tau_c = +0.65 instead of -0.70) and Jacobi's
+# two-step delay around plant -> fast controller -> actuator does the rest. R = 30 keeps both
+# algorithms stable at 1 ms with margin (Jacobi 1.21 ms, Gauss-Seidel 4.08 ms) and changes the
+# vibration little (peak deflection 3.9e-2 m against 3.6e-2 m; docs/fidelity.md, issue 11).
+PRACTICAL_LQR_R = 30.0
 
 SCENARIOS: Dict[str, Scenario] = {}
 for _variant, _afa in (("wAFA", True), ("woAFA", False)):
@@ -52,11 +53,12 @@ for _variant, _afa in (("wAFA", True), ("woAFA", False)):
         PAPER_STEP, {"slow_controller": {"use_approximator": _afa}})
     SCENARIOS[f"practical_{_variant}"] = Scenario(
         f"practical_{_variant}",
-        f"Joint hubs of {PRACTICAL_HUB_INERTIA} kg m^2 and the discrete-time LQR, DSC-{_variant}, at 1 ms",
+        f"Joint hubs of {PRACTICAL_HUB_INERTIA} kg m^2 and the discrete-time LQR (R = {PRACTICAL_LQR_R:g}) designed "
+        f"on that plant, DSC-{_variant}, at 1 ms",
         PRACTICAL_STEP,
         {"slow_controller": {"use_approximator": _afa},
          "plant": {"hub_inertia1": PRACTICAL_HUB_INERTIA, "hub_inertia2": PRACTICAL_HUB_INERTIA},
-         "fast_controller": {"design": 1, "sample_period": PRACTICAL_STEP}})
+         "fast_controller": {"design": 1, "sample_period": PRACTICAL_STEP, "R": PRACTICAL_LQR_R}})
 
 
 def connections_by_name(model_descriptions: Dict[str, object]) -> List[Connection]:
@@ -79,25 +81,33 @@ def connections_by_name(model_descriptions: Dict[str, object]) -> List[Connectio
 
 
 def system_spec(scenario: Scenario, fmu_dir: Path) -> SystemSpec:
+    """The scenario's system on the FMUs in fmu_dir, plant values bound to every component that
+    models the plant."""
     from fmpy import read_model_description
     comps = {inst: Path(fmu_dir) / f"{model}.fmu" for inst, model in COMPONENTS.items()}
     for inst, path in comps.items():
         if not path.is_file():
             raise FileNotFoundError(f"{inst}: FMU {path} not found (run `spacerobot build`)")
     mds = {inst: read_model_description(str(p)) for inst, p in comps.items()}
-    params = {k: dict(v) for k, v in scenario.parameters.items()}
-    return SystemSpec(scenario.name, comps, connections_by_name(mds), params, scenario.stop_time)
+    names = {inst: {v.name for v in md.modelVariables if v.causality == "parameter"} for inst, md in mds.items()}
+    params = with_plant_copies(scenario.parameters, names, "plant")
+    return SystemSpec(scenario.name, comps, connections_by_name(mds), params, scenario.stop_time,
+                      scenario.description)
 
 
 def ssd_text(scenario: Scenario, fmu_dir: Path) -> str:
     from fmpy import read_model_description
     spec = system_spec(scenario, fmu_dir)
-    connectors = {}
+    connectors, units = {}, {}
     for inst, path in spec.components.items():
         md = read_model_description(str(path))
         connectors[inst] = [(v.name, v.causality, v.unit) for v in md.modelVariables
                             if v.causality in ("input", "output")]
-    return write_ssd(spec, connectors, scenario.description)
+        for u in md.unitDefinitions:
+            b = u.baseUnit
+            units[u.name] = {k: getattr(b, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+                             if b is not None and getattr(b, k)}
+    return write_ssd(spec, connectors, units)
 
 
 def write_ssds(fmu_dir: Path, out_dir: Path = SSD_DIR) -> List[Path]:
@@ -122,7 +132,4 @@ def load(name_or_path: str, ssp_dir: Path) -> SystemSpec:
         if name_or_path not in SCENARIOS:
             raise KeyError(f"unknown scenario {name_or_path!r}; shipped: {', '.join(SCENARIOS)}")
         path = Path(ssp_dir) / f"{name_or_path}.ssp"
-    spec = read_ssp(path)
-    if path.stem in SCENARIOS:
-        spec.stop_time = SCENARIOS[path.stem].stop_time
-    return spec
+    return read_ssp(path)

@@ -68,20 +68,14 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import dataclass, replace
-from typing import Dict, Mapping, Optional, Sequence, Union
+from typing import Optional, Sequence
 
 import numpy as np
 
-from controllers import chosen_values as cv
-from controllers.dead_zone import ARRANGEMENTS, DeadZoneParameters, actuator_output
-from controllers.dsc import SlowController, SlowControllerParameters, evenly_spaced_centres, nominal_plant_parameters
-from controllers.lqr import DESIGNS, FastController, FastControllerParameters
-from controllers.reference import PROFILES, Reference, ReferenceParameters
-from plant import table1
-from plant.integrator import SUBSTEP_FRACTION, PlantIntegrator
-from plant.model import SpaceRobotModel
-from plant.parameters import PlantParameters, StateLayout
+from controllers.dead_zone import DeadZoneParameters
+
+from . import loop as closed_loop
+from .loop import Components
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 # The master's execution order for the shipped systems (non-feedthrough FMUs first in component
@@ -89,159 +83,40 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 ORDER = ("reference", "plant", "slow_controller", "fast_controller", "actuator")
 FD_REL = 1e-5
 
-Overrides = Union[None, Mapping[str, Mapping[str, object]], Sequence[str]]
-
-
-# ----------------------------------------------------------------------------------- mapping
-@dataclass
-class Components:
-    """The pure models of one scenario, configured as the FMUs configure them."""
-
-    plant: SpaceRobotModel
-    integrator: PlantIntegrator
-    slow: SlowController
-    fast: FastController
-    dead_zone: DeadZoneParameters
-    reference: Reference
-    parameters: Dict[str, Dict[str, object]]
-
-    @property
-    def layout(self) -> StateLayout:
-        return self.plant.layout
-
-
-def _merge(scenario_name: str, overrides: Overrides) -> Dict[str, Dict[str, object]]:
-    from .scenarios import SCENARIOS
-    if scenario_name not in SCENARIOS:
-        raise KeyError(f"unknown scenario {scenario_name!r}; shipped: {', '.join(SCENARIOS)}")
-    params = {k: dict(v) for k, v in SCENARIOS[scenario_name].parameters.items()}
-    if overrides:
-        if isinstance(overrides, Mapping):
-            for inst, d in overrides.items():
-                params.setdefault(inst, {}).update(d)
-        else:   # ["instance.variable=value", ...] as the CLI and SystemSpec.override take them
-            for a in overrides:
-                key, value = a.split("=", 1)
-                inst, var = key.split(".", 1)
-                v = value.strip().lower()
-                params.setdefault(inst, {})[var] = True if v == "true" else False if v == "false" else float(value)
-    return params
+Overrides = Optional[Sequence[str]]      # ["instance.variable=value", ...] as --set takes them
 
 
 def pure_components(scenario_name: str, overrides: Overrides = None) -> Components:
-    """Map a scenario's FMU parameters (orchestrator/scenarios.SCENARIOS[name].parameters, then
-    `overrides`: {instance: {variable: value}} or ["instance.variable=value"]) onto the pure
-    models, exactly as each FMU's `_build` does (fmus/*_fmu.py). An unknown parameter raises
-    KeyError: nothing is silently ignored."""
-    params = _merge(scenario_name, overrides)
-    unknown = set(params) - set(ORDER)
-    if unknown:
-        raise KeyError(f"unknown instances {sorted(unknown)}")
-    modes = table1.MODES
-    lay = StateLayout(modes)
-    n = len(modes)
-    n1 = lay.n_q
-
-    def take(inst, allowed):
-        p = dict(params.get(inst, {}))
-        bad = [k for k in p if k not in allowed]
-        if bad:
-            raise KeyError(f"{inst}: parameters {bad} are not mapped by orchestrator/stability.py")
-        return p
-
-    # --- plant (fmus/plant_fmu.py)
-    d = PlantParameters.for_structure(modes)
-    flex = lay.names()[n1:]
-    start_names = [f"{nm}_start" for nm in lay.names()] + [f"d{nm}_start" for nm in lay.names()]
-    plant_names = (["l0", "m0", "J0", "k_chi", "substep_fraction", "deflection_limit"]
-                   + [f"{f}{i}" for f in ("l", "rho", "EI", "hub_mass", "hub_inertia") for i in range(1, n + 1)]
-                   + [f"zeta_{s}" for s in flex] + start_names)
-    pp = take("plant", plant_names)
-    g = lambda k, dflt: float(pp.get(k, dflt))
-    per = lambda f, dflt: tuple(g(f"{f}{i}", dflt[i - 1]) for i in range(1, n + 1))
-    plant_params = PlantParameters(
-        l0=g("l0", d.l0), lengths=per("l", d.lengths), m0=g("m0", d.m0), J0=g("J0", d.J0), rho=per("rho", d.rho),
-        EI=per("EI", d.EI), k_chi=g("k_chi", d.k_chi), modes=modes, hub_mass=per("hub_mass", (0.0,) * n),
-        hub_inertia=per("hub_inertia", (0.0,) * n),
-        modal_damping=tuple(g(f"zeta_{s}", 0.0) for s in flex))
-    model = SpaceRobotModel(plant_params)
-    x_ref = np.zeros(lay.n)
-    for k in range(n1):
-        x_ref[k] = g(f"q{k}_start", table1.Q_INITIAL[k])
-    integrator = PlantIntegrator(model, x_ref=x_ref, substep_fraction=g("substep_fraction", SUBSTEP_FRACTION))
-
-    # --- slow controller (fmus/slow_controller_fmu.py)
-    ds = SlowControllerParameters()
-    sp = take("slow_controller", ["c1", "c2", "eta2", "beta1", "beta2", "lambda1", "lambda2", "n_rules",
-                                  "use_approximator", "fuzzy_centre_min", "fuzzy_centre_max", "fuzzy_width",
-                                  "nominal_mass_factor", "nominal_inertia_factor"])
-    true = PlantParameters.for_structure(modes)          # the FMU's nominal model ignores plant overrides
-    mf = float(sp.get("nominal_mass_factor", cv.NOMINAL_MASS_FACTOR))
-    jf = float(sp.get("nominal_inertia_factor", cv.NOMINAL_INERTIA_FACTOR))
-    nominal = nominal_plant_parameters(true, mf, jf)
-    n_rules = int(sp.get("n_rules", ds.n_rules))
-    centres = evenly_spaced_centres(n_rules, float(sp.get("fuzzy_centre_min", cv.FUZZY_CENTRE_RANGE[0])),
-                                    float(sp.get("fuzzy_centre_max", cv.FUZZY_CENTRE_RANGE[1])))
-    slow = SlowController(SlowControllerParameters(
-        c1=float(sp.get("c1", ds.c1)), c2=float(sp.get("c2", ds.c2)), eta2=float(sp.get("eta2", ds.eta2)),
-        beta1=float(sp.get("beta1", ds.beta1)), beta2=float(sp.get("beta2", ds.beta2[0])),
-        lambda1=float(sp.get("lambda1", ds.lambda1)), lambda2=float(sp.get("lambda2", ds.lambda2)),
-        n_rules=n_rules, fuzzy_centres=centres, fuzzy_widths=float(sp.get("fuzzy_width", cv.FUZZY_WIDTH)),
-        use_approximator=bool(sp.get("use_approximator", True)), nominal_plant=nominal))
-
-    # --- fast controller (fmus/fast_controller_fmu.py)
-    df = FastControllerParameters()
-    fp = take("fast_controller", ["Q", "R", "design", "sample_period", "reschedule_interval"]
-              + [f"q_design{i}" for i in range(n1)])
-    design = int(fp.get("design", DESIGNS.index(df.design)))
-    fast = FastController(FastControllerParameters(
-        Q=float(fp.get("Q", df.Q)), R=float(fp.get("R", df.R)), design=DESIGNS[design],
-        sample_period=float(fp.get("sample_period", df.sample_period)),
-        reschedule_interval=float(fp.get("reschedule_interval", df.reschedule_interval)),
-        nominal_plant=PlantParameters.for_structure(modes)),
-        q_design=[float(fp.get(f"q_design{i}", table1.Q_DESIRED[i])) for i in range(n1)])
-
-    # --- actuator (fmus/dead_zone_fmu.py)
-    dd = DeadZoneParameters(n_joints=n1 - 1)
-    ap = take("actuator", [f"{f}{j}" for f in ("b_l", "b_r", "m_l", "m_r") for j in range(1, n1)] + ["arrangement"])
-    getj = lambda f, dflt: tuple(float(ap.get(f"{f}{j}", dflt[j - 1])) for j in range(1, n1))
-    dead_zone = DeadZoneParameters(b_l=getj("b_l", dd.b_l), b_r=getj("b_r", dd.b_r), m_l=getj("m_l", dd.m_l),
-                                   m_r=getj("m_r", dd.m_r),
-                                   arrangement=ARRANGEMENTS[int(ap.get("arrangement", ARRANGEMENTS.index(dd.arrangement)))],
-                                   n_joints=n1 - 1)
-
-    # --- reference (fmus/reference_fmu.py)
-    dr = ReferenceParameters()
-    rp = take("reference", [f"q_desired{i}" for i in range(n1)] + [f"q_start{i}" for i in range(n1)]
-              + ["profile", "duration"])
-    reference = Reference(ReferenceParameters(
-        q_desired=tuple(float(rp.get(f"q_desired{i}", dr.q_desired[i])) for i in range(n1)),
-        q_start=tuple(float(rp.get(f"q_start{i}", dr.q_start[i])) for i in range(n1)),
-        profile=PROFILES[int(rp.get("profile", PROFILES.index(dr.profile)))],
-        duration=float(rp.get("duration", dr.duration))))
-    return Components(model, integrator, slow, fast, dead_zone, reference, params)
+    """The pure models of a shipped scenario with `overrides` applied, configured exactly as its
+    FMUs configure them (orchestrator/loop.py: the same parameter tables and model builders).
+    An unknown instance or parameter is an error naming it: nothing is silently ignored."""
+    return closed_loop.components(closed_loop.scenario_parameters(scenario_name, overrides))
 
 
 # ------------------------------------------------------------------------ the sampled loop
-def linear_actuator(tau_c, tau_f, p: DeadZoneParameters, slopes) -> np.ndarray:
-    """actuator_output (Eqs. 19-22) with D(tau) replaced by slopes * tau on the joints."""
-    tau_c = np.asarray(tau_c, float)
-    tau_f = np.asarray(tau_f, float)
-    out = np.empty(tau_c.shape[0])
-    if p.arrangement == "slow_command":
-        out[0] = tau_c[0]
-        out[1:] = slopes * tau_c[1:]
-        out += tau_f
-    else:
-        s = tau_c + tau_f
-        out[0] = s[0]
-        out[1:] = slopes * s[1:]
-    return out
+def linear_actuator(p: DeadZoneParameters, slopes):
+    """The actuator of Eqs. 13, 21 with D(tau) replaced by slopes * tau on the joints (the loop
+    outside the dead band)."""
+    slopes = np.asarray(slopes, float)
+
+    def actuator(tau_c, tau_f):
+        tau_c = np.asarray(tau_c, float)
+        out = np.empty(tau_c.shape[0])
+        if p.arrangement == "slow_command":
+            out[0] = tau_c[0]
+            out[1:] = slopes * tau_c[1:]
+            out += tau_f
+        else:
+            s = tau_c + tau_f
+            out[0] = s[0]
+            out[1:] = slopes * s[1:]
+        return out
+    return actuator
 
 
 class SampledLoop:
     """The one-step map F_h of the co-simulated closed loop (module docstring), on a flat
-    state vector, and its equilibrium."""
+    state vector, and its equilibrium. The stages are orchestrator/loop.py's."""
 
     def __init__(self, comps: Components, h: float, algorithm: str = "gauss-seidel", slopes=None,
                  dead_zone: bool = False):
@@ -252,6 +127,8 @@ class SampledLoop:
         lay = comps.layout
         self.N, self.n1 = lay.n, lay.n_q
         self.slopes = np.asarray(comps.dead_zone.m_r if slopes is None else slopes, float)
+        self.actuator = (closed_loop.dead_zone_actuator(comps) if dead_zone
+                         else linear_actuator(comps.dead_zone, self.slopes))
         self.full_slow = comps.slow.params.use_approximator
         self.n_s = comps.slow.n_state if self.full_slow else self.n1
         qd, dqd, _ = comps.reference.at(1e9)      # the final set-point (constant after any profile)
@@ -277,16 +154,12 @@ class SampledLoop:
         return z
 
     def initial_state(self) -> np.ndarray:
-        """The master's state at t_0 for the plant's start values (q{i}_start, .., as
-        parameters), to replay a run (constant reference profile only). Every FMU input starts
-        chain is resolved at t_0 in both algorithms, and the slow controller initializes
-        v2d(0) = v2~(0) from q(0), q'(0) (Eq. 26). Jacobi's held inputs are set to the t_0 values,
-        so that its first step (which reads outputs from them) applies the chain's t_0 values."""
-        lay, p = self.c.layout, self.c.parameters.get("plant", {})
-        names = lay.names()
-        y0 = np.array([float(p.get(f"{nm}_start", table1.Q_INITIAL[k] if k < self.n1 else 0.0))
-                       for k, nm in enumerate(names)]
-                      + [float(p.get(f"d{nm}_start", 0.0)) for nm in names])
+        """The master's state at t_0 for the plant's start values, to replay a run (constant
+        reference profile only). The chain is resolved at t_0 in both algorithms, and the slow
+        controller initializes v2d(0) = v2~(0) from q(0), q'(0) (Eq. 26). Jacobi's held inputs are
+        set to the t_0 values, so that its first step (which reads outputs from them) applies the
+        chain's t_0 values."""
+        y0 = self.c.plant.y0
         z = np.zeros(self.n)
         z[self.slices["y"]] = y0
         N, n1 = self.N, self.n1
@@ -294,8 +167,7 @@ class SampledLoop:
         xs = self.c.slow.initial_state(q, dq, self.qd, self.dqd)
         z[self.slices["xs"]] = xs[: self.n_s]
         if self.algorithm == "jacobi":
-            tau_c = self.c.slow.output(xs, q, dq, self.qd, self.dqd)
-            tau_f = self._fast(y0, tau_c)
+            tau_c, tau_f, _ = closed_loop.chain(self.c, xs, y0, self.qd, self.dqd, self.actuator)
             z[self.slices["us"]] = np.r_[q, dq, self.qd, self.dqd]
             z[self.slices["uf"]] = np.r_[y0, tau_c]
             z[self.slices["ua"]] = np.r_[tau_c, tau_f]
@@ -319,15 +191,6 @@ class SampledLoop:
         full[: self.n1] = xs
         return full
 
-    def _actuator(self, tau_c, tau_f):
-        if self.dead_zone:
-            return actuator_output(tau_c, tau_f, self.c.dead_zone)
-        return linear_actuator(tau_c, tau_f, self.c.dead_zone, self.slopes)
-
-    def _fast(self, y, tau_c):
-        N, n1 = self.N, self.n1
-        return self.c.fast.output(y[:n1], y[N:N + n1], y[n1:N], y[N + n1:], tau_c)
-
     def step(self, z: np.ndarray) -> np.ndarray:
         """z_{k+1} = F_h(z_k)."""
         c, h, N, n1 = self.c, self.h, self.N, self.n1
@@ -337,17 +200,14 @@ class SampledLoop:
         qd, dqd = self.qd, self.dqd
         out = np.empty(self.n)
         if self.algorithm == "gauss-seidel":
-            q, dq = y[:n1], y[N:N + n1]
-            tau_c = c.slow.output(xs, q, dq, qd, dqd)
-            tau_f = self._fast(y, tau_c)
-            tau = self._actuator(tau_c, tau_f)
-            out[S["y"]] = c.integrator.step(y, tau, h)
-            out[S["xs"]] = c.slow.update(xs, q, dq, qd, dqd, h)[: self.n_s]
+            y_next, xs_next, _ = closed_loop.gauss_seidel_step(c, y, xs, qd, dqd, h, self.actuator)
+            out[S["y"]] = y_next
+            out[S["xs"]] = xs_next[: self.n_s]
         else:
             us, uf, ua = z[S["us"]], z[S["uf"]], z[S["ua"]]
-            tau_c = c.slow.output(xs, us[:n1], us[n1:2 * n1], us[2 * n1:3 * n1], us[3 * n1:])   # inputs of t_{k-1}
-            tau_f = self._fast(uf[:2 * N], uf[2 * N:])
-            tau = self._actuator(ua[:n1], ua[n1:])
+            tau_c = closed_loop.slow_command(c, xs, us[:n1], us[n1:2 * n1], us[2 * n1:3 * n1], us[3 * n1:])   # inputs of t_{k-1}
+            tau_f = closed_loop.fast_command(c, uf[:2 * N], uf[2 * N:])
+            tau = self.actuator(ua[:n1], ua[n1:])
             q, dq = y[:n1], y[N:N + n1]
             out[S["y"]] = c.integrator.step(y, tau, h)
             out[S["xs"]] = c.slow.update(xs, q, dq, qd, dqd, h)[: self.n_s]   # inputs set at t_k
@@ -436,15 +296,16 @@ def continuous_poles(scenario_name: str, overrides: Overrides = None, *, comps: 
     comps = pure_components(scenario_name, overrides) if comps is None else comps
     loop = SampledLoop(comps, 1.0, "gauss-seidel")
     N, n1, n_s = loop.N, loop.n1, loop.n_s
-    model, slow = comps.plant, comps.slow
+    model, slow = comps.model, comps.slow
     qd, dqd = loop.qd, loop.dqd
     poles = []
     for slopes in _slope_sets(comps.dead_zone):
+        actuator = linear_actuator(comps.dead_zone, slopes)
+
         def rhs(z):
             y, xs = z[:2 * N], loop._slow_state(z[2 * N:])
             q, dq = y[:n1], y[N:N + n1]
-            tau_c = slow.output(xs, q, dq, qd, dqd)
-            tau = linear_actuator(tau_c, loop._fast(y, tau_c), comps.dead_zone, slopes)
+            _, _, tau = closed_loop.chain(comps, xs, y, qd, dqd, actuator)
             return np.r_[y[N:], model.accelerations(y[:N], y[N:], tau), slow.derivatives(xs, q, dq, qd, dqd)[:n_s]]
         z0 = loop.equilibrium()
         poles.append(np.linalg.eigvals(jacobian(rhs, z0, loop.scales(), rel)))

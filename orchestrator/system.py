@@ -1,24 +1,42 @@
 """A co-simulation system as plain data, read from (and written to) SSP 1.0.
 
 An SSP file is a zip holding `SystemStructure.ssd` and the FMUs under `resources/`. We read
-it with `fmpy.ssp.ssd.read_ssd`; components, connections and parameter bindings become a
-`SystemSpec`. Command-line overrides (`instance.variable=value`) are applied on top.
+it with `fmpy.ssp.ssd.read_ssd` (its DefaultExperiment ourselves: fmpy skips it); components,
+connections and parameter bindings become a `SystemSpec`. Overrides (`instance.variable=value`,
+from `--set`, a sweep or a test) are parsed and checked here, in one place, for every command.
+
+One place sets a plant parameter for the whole system. The controllers model the plant they
+control (the slow controller its rigid parameters, the fast controller all its physical ones),
+under the plant's own parameter names. So:
+- the shipped SSDs bind a plant value to the plant and to every component that models it
+  (`write_ssd` via `with_plant_copies`): libcosim, Ecos and our master apply it as written;
+- an SSP that binds a plant value to the plant only gets the copies filled in by our master
+  (`with_plant_copies`), a component's own binding is kept (an explicit mismatch);
+- `--set plant.X=v` sets X on the plant and on every component that models it;
+  `--set slow_controller.X=v` afterwards sets that component's copy alone.
+A mismatch between plant and controllers therefore only comes from the nominal-model factors
+that exist for it, or from an explicit override of a controller's own copy.
 """
 from __future__ import annotations
 
+import math
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Set, Tuple
+from xml.etree import ElementTree
 from xml.sax.saxutils import quoteattr
 
-SSD_NS = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
-          'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
-          'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"')
+SSD_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+          "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+_NS_ATTRS = " ".join(f'xmlns:{k}="{v}"' for k, v in SSD_NS.items())
+PLANT_MODEL = "SpaceRobotPlant"
+DEFAULT_STOP_TIME = 20.0     # the paper's horizon, for an SSP without a DefaultExperiment stop time
 
 
 class SystemSpecError(ValueError):
-    """An inconsistent system description: the message names the culprit."""
+    """An inconsistent system description or override: the message names the culprit."""
 
 
 @dataclass(frozen=True)
@@ -32,29 +50,117 @@ class Connection:
         return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
 
 
+# ------------------------------------------------------------------------------ overrides
+def parse_value(text: str):
+    """'true'/'false' (any case) -> bool, else a float; a SystemSpecError otherwise."""
+    v = str(text).strip().lower()
+    if v in ("true", "false"):
+        return v == "true"
+    try:
+        x = float(text)
+    except ValueError:
+        raise SystemSpecError(f"{text!r} is not a number, true or false") from None
+    if math.isnan(x):
+        raise SystemSpecError(f"{text!r} is not a number, true or false")
+    return x
+
+
+def parse_assignment(text: str) -> Tuple[str, str, object]:
+    """'instance.variable=value' -> (instance, variable, value), or a SystemSpecError naming it."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise SystemSpecError(f"override {text!r}: expected instance.variable=value")
+    key, value = text.split("=", 1)
+    inst, var = (s.strip() for s in key.split(".", 1))
+    if not inst or not var:
+        raise SystemSpecError(f"override {text!r}: expected instance.variable=value")
+    try:
+        return inst, var, parse_value(value)
+    except SystemSpecError as exc:
+        raise SystemSpecError(f"override {text!r}: {exc}") from None
+
+
+def plant_parameter_names(modes=None) -> Set[str]:
+    """The plant's physical parameters (plant/parameters.py `plant_table`): the names a
+    controller that models the plant shares with it."""
+    from plant import table1
+    from plant.parameters import plant_table
+    return set(plant_table(table1.MODES if modes is None else modes).names)
+
+
+def with_plant_copies(parameters: Mapping[str, Mapping[str, object]], names: Mapping[str, Iterable[str]],
+                      plant: Optional[str]) -> Dict[str, Dict[str, object]]:
+    """`parameters` with every plant value bound on `plant` copied to each component that has a
+    parameter of that name (it models the plant) and binds none itself."""
+    out = {k: dict(v) for k, v in parameters.items()}
+    if plant is None:
+        return out
+    shared = plant_parameter_names()
+    for var, value in parameters.get(plant, {}).items():
+        if var not in shared:
+            continue
+        for inst, inst_names in names.items():
+            if inst != plant and var in inst_names and var not in out.get(inst, {}):
+                out.setdefault(inst, {})[var] = value
+    return out
+
+
+def apply_overrides(parameters: Mapping[str, Mapping[str, object]], assignments: Sequence[str],
+                    names: Mapping[str, Iterable[str]], plant: Optional[str]) -> Dict[str, Dict[str, object]]:
+    """`parameters` with the `instance.variable=value` assignments applied in order: an unknown
+    instance or variable is a SystemSpecError naming it; a plant physical parameter set on
+    `plant` is set on every component that models the plant too (module docstring)."""
+    out = {k: dict(v) for k, v in parameters.items()}
+    shared = plant_parameter_names()
+    names = {k: set(v) for k, v in names.items()}
+    for text in assignments:
+        inst, var, value = parse_assignment(text)
+        if inst not in names:
+            raise SystemSpecError(f"override {text!r}: no instance {inst!r} (instances: {', '.join(names)})")
+        if var not in names[inst]:
+            raise SystemSpecError(f"override {text!r}: {inst} has no parameter {var!r}")
+        targets = [inst]
+        if inst == plant and var in shared:
+            targets += [k for k, v in names.items() if k != plant and var in v]
+        for k in targets:
+            out.setdefault(k, {})[var] = value
+    return out
+
+
+# ------------------------------------------------------------------------------ the system
 @dataclass
 class SystemSpec:
     name: str
     components: Dict[str, Path]                      # instance name -> FMU file
     connections: List[Connection]
     parameters: Dict[str, Dict[str, object]] = field(default_factory=dict)   # instance -> {var: value}
-    stop_time: float = 20.0
+    stop_time: float = DEFAULT_STOP_TIME
+    description: str = ""
+
+    def parameter_names(self) -> Dict[str, Set[str]]:
+        """instance -> the names of its FMU's parameters (from the model descriptions)."""
+        from fmpy import read_model_description
+        out = {}
+        for inst, path in self.components.items():
+            try:
+                md = read_model_description(str(path))
+            except Exception as exc:
+                raise SystemSpecError(f"component {inst}: {path} is not a readable FMU ({exc})") from None
+            out[inst] = {v.name for v in md.modelVariables if v.causality == "parameter"}
+        return out
+
+    def plant_instance(self) -> Optional[str]:
+        """The component whose FMU is the SpaceRobotPlant (None if there is none or several)."""
+        from fmpy import read_model_description
+        found = [inst for inst, path in self.components.items()
+                 if Path(path).is_file() and read_model_description(str(path)).modelName == PLANT_MODEL]
+        return found[0] if len(found) == 1 else None
 
     def override(self, assignments: Sequence[str]) -> "SystemSpec":
-        """Apply `instance.variable=value` overrides (numbers, true/false)."""
-        for a in assignments:
-            if "=" not in a or "." not in a.split("=", 1)[0]:
-                raise SystemSpecError(f"override {a!r}: expected instance.variable=value")
-            key, value = a.split("=", 1)
-            inst, var = key.split(".", 1)
-            if inst not in self.components:
-                raise SystemSpecError(f"override {a!r}: no instance {inst!r} (instances: {', '.join(self.components)})")
-            v = value.strip().lower()
-            try:
-                parsed = True if v == "true" else False if v == "false" else float(value)
-            except ValueError:
-                raise SystemSpecError(f"override {a!r}: {value!r} is not a number, true or false") from None
-            self.parameters.setdefault(inst, {})[var] = parsed
+        """Apply `instance.variable=value` overrides (numbers, true/false) in order, checked
+        against the FMUs' parameters; `plant.X` sets every component's copy of the plant's X."""
+        if assignments:
+            self.parameters = apply_overrides(self.parameters, assignments, self.parameter_names(),
+                                              self.plant_instance())
         return self
 
     def check(self, instances) -> None:
@@ -85,9 +191,25 @@ class SystemSpec:
             seen.add((c.dst, c.dst_var))
 
 
+# ------------------------------------------------------------------------------ SSP files
+def _stop_time(root: ElementTree.Element) -> float:
+    exp = root.find("ssd:DefaultExperiment", SSD_NS)
+    if exp is None or exp.get("stopTime") is None:
+        return DEFAULT_STOP_TIME
+    try:
+        stop = float(exp.get("stopTime"))
+    except ValueError:
+        raise SystemSpecError(f"DefaultExperiment stopTime={exp.get('stopTime')!r} is not a number") from None
+    if not (math.isfinite(stop) and stop > 0):
+        raise SystemSpecError(f"DefaultExperiment stopTime={stop!r} must be > 0")
+    return stop
+
+
 def read_ssp(path, fmu_dir: Optional[Path] = None) -> SystemSpec:
-    """Read an .ssp (zip with SystemStructure.ssd and resources/*.fmu). The FMUs are extracted
-    next to it (or taken from `fmu_dir` if given)."""
+    """Read an .ssp (zip with SystemStructure.ssd and resources/*.fmu): its components (the
+    FMUs extracted next to it, or taken from `fmu_dir`), connections, parameter bindings (plant
+    values copied to the components that model the plant and bind none themselves) and the
+    DefaultExperiment's stop time."""
     from fmpy.ssp.ssd import read_ssd
 
     path = Path(path)
@@ -95,6 +217,8 @@ def read_ssp(path, fmu_dir: Optional[Path] = None) -> SystemSpec:
         raise SystemSpecError(f"SSP file {path} not found")
     try:
         ssd = read_ssd(str(path), validate=True)
+        with zipfile.ZipFile(path) as zf:
+            root = ElementTree.fromstring(zf.read("SystemStructure.ssd"))
     except Exception as exc:      # not a zip, no SystemStructure.ssd, schema violation
         raise SystemSpecError(f"SSP file {path} cannot be read: {type(exc).__name__}: {exc}") from None
     system = ssd.system
@@ -123,15 +247,20 @@ def read_ssp(path, fmu_dir: Optional[Path] = None) -> SystemSpec:
                         parameters.setdefault(comp.name, {})[p.name] = value
     connections = [Connection(c.startElement, c.startConnector, c.endElement, c.endConnector)
                    for c in system.connections]
-    stop = 20.0
-    return SystemSpec(ssd.name, components, connections, parameters, stop)
+    spec = SystemSpec(ssd.name, components, connections, parameters, _stop_time(root),
+                      root.get("description") or "")
+    spec.parameters = with_plant_copies(parameters, spec.parameter_names(), spec.plant_instance())
+    return spec
 
 
-def write_ssd(spec: SystemSpec, connectors: Dict[str, List[tuple]], description: str = "") -> str:
-    """SSD text for `spec`: `connectors[instance]` lists (name, kind, unit) of its variables."""
+def write_ssd(spec: SystemSpec, connectors: Dict[str, List[tuple]], units: Dict[str, Dict[str, int]]) -> str:
+    """SSD text for `spec`: `connectors[instance]` lists (name, kind, unit) of its variables;
+    `units` maps every unit they use to its SI base-unit exponents (ssd:Units, which SSP 1.0
+    requires for a connector's unit). Every component's parameter values form one ParameterSet
+    named after the system, so that a tool applying one named set (Ecos) applies them all."""
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
-             f'<ssd:SystemStructureDescription {SSD_NS} version="1.0" name={quoteattr(spec.name)}'
-             + (f" description={quoteattr(description)}" if description else "") + ">",
+             f'<ssd:SystemStructureDescription {_NS_ATTRS} version="1.0" name={quoteattr(spec.name)}'
+             + (f" description={quoteattr(spec.description)}" if spec.description else "") + ">",
              f'  <ssd:System name={quoteattr(spec.name)}>', "    <ssd:Elements>"]
     for name, fmu in spec.components.items():
         lines.append(f'      <ssd:Component name={quoteattr(name)} type="application/x-fmu-sharedlibrary" '
@@ -143,7 +272,8 @@ def write_ssd(spec: SystemSpec, connectors: Dict[str, List[tuple]], description:
         params = spec.parameters.get(name, {})
         if params:
             lines += ["        <ssd:ParameterBindings>", "          <ssd:ParameterBinding>",
-                      "            <ssd:ParameterValues>", f'              <ssv:ParameterSet version="1.0" name={quoteattr(name + "_parameters")}>',
+                      "            <ssd:ParameterValues>",
+                      f'              <ssv:ParameterSet version="1.0" name={quoteattr(spec.name)}>',
                       "                <ssv:Parameters>"]
             for var, value in params.items():
                 if isinstance(value, bool):
@@ -162,10 +292,41 @@ def write_ssd(spec: SystemSpec, connectors: Dict[str, List[tuple]], description:
     for c in spec.connections:
         lines.append(f'      <ssd:Connection startElement={quoteattr(c.src)} startConnector={quoteattr(c.src_var)} '
                      f'endElement={quoteattr(c.dst)} endConnector={quoteattr(c.dst_var)}/>')
-    lines += ["    </ssd:Connections>", "  </ssd:System>",
-              f'  <ssd:DefaultExperiment startTime="0.0" stopTime="{spec.stop_time!r}"/>',
+    lines += ["    </ssd:Connections>", "  </ssd:System>", "  <ssd:Units>"]
+    used = sorted({unit for rows in connectors.values() for _, _, unit in rows})
+    for unit in used:
+        if unit not in units:
+            raise SystemSpecError(f"unit {unit!r} of a connector has no definition")
+        attrs = " ".join(f'{k}="{v}"' for k, v in units[unit].items())
+        lines.append(f"    <ssc:Unit name={quoteattr(unit)}><ssc:BaseUnit{' ' + attrs if attrs else ''}/></ssc:Unit>")
+    lines += ["  </ssd:Units>",
+              f'  <ssd:DefaultExperiment startTime="0.0" stopTime="{float(spec.stop_time)!r}"/>',
               "</ssd:SystemStructureDescription>", ""]
     return "\n".join(lines)
+
+
+def validate_ssd(text: str) -> List[str]:
+    """Problems of an SSD against SSP 1.0 (empty: valid): the SSD schema fmpy ships, each inline
+    ParameterSet against the SSV schema (the SSD schema checks their content only laxly), and
+    the rule no schema can express: every `unit` names an ssd:Units unit."""
+    from lxml import etree
+    import fmpy.ssp
+    schema_dir = Path(fmpy.ssp.__file__).parent / "schema"
+    root = etree.fromstring(text.encode() if isinstance(text, str) else text)
+    problems = []
+    ssd_schema = etree.XMLSchema(file=str(schema_dir / "SystemStructureDescription.xsd"))
+    if not ssd_schema.validate(root):
+        problems += [f"SSD schema, line {e.line}: {e.message}" for e in ssd_schema.error_log]
+    ssv_schema = etree.XMLSchema(file=str(schema_dir / "SystemStructureParameterValues.xsd"))
+    for ps in root.iterfind(".//ssd:ParameterValues/ssv:ParameterSet", SSD_NS):
+        if not ssv_schema.validate(etree.ElementTree(ps)):
+            problems += [f"SSV schema, line {ps.sourceline}: {e.message}" for e in ssv_schema.error_log]
+    units = {u.get("name") for u in root.iterfind("ssd:Units/ssc:Unit", SSD_NS)}
+    for el in root.iter():
+        unit = el.get("unit") if isinstance(el.tag, str) else None
+        if unit is not None and unit not in units:
+            problems.append(f"line {el.sourceline}: unit {unit!r} is not defined in ssd:Units")
+    return problems
 
 
 def pack_ssp(ssd_file: Path, fmu_dir: Path, out: Path) -> Path:

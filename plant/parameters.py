@@ -1,15 +1,13 @@
 """Plant parameters (Table 1 by default) and the state layout of CONVENTIONS.md."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
 from typing import Tuple
 
 from . import table1
+from .fmu_parameters import FmuParameter, ParameterError, ParameterTable, check_finite
 
-
-class ParameterError(ValueError):
-    """A parameter value is invalid; the message names the field and the value."""
+__all__ = ["ParameterError", "PlantParameters", "StateLayout", "plant_table"]
 
 
 def _as_tuple(value, name: str, length: int, cast=float) -> tuple:
@@ -18,16 +16,10 @@ def _as_tuple(value, name: str, length: int, cast=float) -> tuple:
     try:
         value = tuple(cast(v) for v in value)
     except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name}={value!r}: expected {length} numbers") from exc
+        raise ParameterError(name, value, f"expected {length} numbers") from exc
     if len(value) != length:
-        raise ParameterError(f"{name}={value!r}: expected {length} values (one per link), got {len(value)}")
+        raise ParameterError(name, value, f"expected {length} values (one per link), got {len(value)}")
     return value
-
-
-def _check_finite(name: str, value) -> None:
-    for v in (value if isinstance(value, tuple) else (value,)):
-        if not math.isfinite(v):
-            raise ParameterError(f"{name}={value!r}: must be finite")
 
 
 @dataclass(frozen=True)
@@ -62,17 +54,17 @@ class PlantParameters:
         try:
             lengths = tuple(float(v) for v in (self.lengths if not isinstance(self.lengths, (int, float)) else (self.lengths,)))
         except (TypeError, ValueError) as exc:
-            raise ParameterError(f"lengths={self.lengths!r}: expected numbers") from exc
+            raise ParameterError("lengths", self.lengths, "expected numbers") from exc
         n = len(lengths)
         if n < 1:
-            raise ParameterError(f"lengths={self.lengths!r}: need at least one link")
+            raise ParameterError("lengths", self.lengths, "need at least one link")
         set_("lengths", lengths)
         set_("rho", _as_tuple(self.rho, "rho", n))
         set_("EI", _as_tuple(self.EI, "EI", n))
         modes = _as_tuple(self.modes, "modes", n, cast=lambda v: v)
         for i, k in enumerate(modes):
             if isinstance(k, bool) or not float(k).is_integer() or k < 0:
-                raise ParameterError(f"modes[{i}]={k!r}: must be an integer >= 0")
+                raise ParameterError("modes", k, "must be an integer >= 0", index=i)
         set_("modes", tuple(int(k) for k in modes))
         set_("hub_mass", _as_tuple(0.0 if self.hub_mass is None else self.hub_mass, "hub_mass", n))
         set_("hub_inertia", _as_tuple(0.0 if self.hub_inertia is None else self.hub_inertia, "hub_inertia", n))
@@ -82,18 +74,18 @@ class PlantParameters:
         for name in ("l0", "m0", "J0", "k_chi"):
             set_(name, float(getattr(self, name)))
         for f in fields(self):
-            _check_finite(f.name, getattr(self, f.name))
+            check_finite(f.name, getattr(self, f.name))
         for name in ("l0", "m0", "J0", "k_chi"):
             if getattr(self, name) <= 0:
-                raise ParameterError(f"{name}={getattr(self, name)!r}: must be > 0")
+                raise ParameterError(name, getattr(self, name), "must be > 0")
         for name in ("lengths", "rho", "EI"):
             for i, v in enumerate(getattr(self, name)):
                 if v <= 0:
-                    raise ParameterError(f"{name}[{i}]={v!r}: must be > 0")
+                    raise ParameterError(name, v, "must be > 0", index=i)
         for name in ("hub_mass", "hub_inertia", "modal_damping"):
             for i, v in enumerate(getattr(self, name)):
                 if v < 0:
-                    raise ParameterError(f"{name}[{i}]={v!r}: must be >= 0")
+                    raise ParameterError(name, v, "must be >= 0", index=i)
 
     @classmethod
     def for_structure(cls, modes, **overrides) -> "PlantParameters":
@@ -105,6 +97,11 @@ class PlantParameters:
                       modes=tuple(modes))
         kwargs.update(overrides)
         return cls(**kwargs)
+
+    @classmethod
+    def from_fmu_parameters(cls, fields: dict, modes) -> "PlantParameters":
+        """The plant from `plant_table(modes).fields(values)` (or its "plant" part)."""
+        return cls(modes=tuple(modes), **fields)
 
     @property
     def n_links(self) -> int:
@@ -160,3 +157,32 @@ class StateLayout:
         for i, k in enumerate(self.modes, start=1):
             names += [f"xi{i}_{j}" for j in range(1, k + 1)]
         return names + ["chi"]
+
+
+def plant_table(modes, prefix: str = "", of: str = "", damping: bool = True) -> ParameterTable:
+    """The plant's physical parameters as FMU parameters (Table 1 defaults, for `modes` per
+    link): l0 m0 J0 k_chi, per link l_i rho_i EI_i hub_mass_i hub_inertia_i, and the modal
+    damping ratio zeta_<coordinate> of every flexible coordinate (`damping`). `prefix` nests
+    the fields ("plant." inside a controller's parameters); `of` completes the descriptions
+    ("of the controlled plant (the controller's model of it)")."""
+    d = PlantParameters.for_structure(modes)
+    lay = StateLayout(d.modes)
+    f = lambda name: prefix + name
+    rows = [FmuParameter("l0", f("l0"), None, "m", f"Distance O0-O1, base centre to joint 1, at chi = 0{of}", d.l0),
+            FmuParameter("m0", f("m0"), None, "kg", f"Base mass{of}", d.m0),
+            FmuParameter("J0", f("J0"), None, "kg.m2", f"Base moment of inertia about its centre of mass{of}", d.J0),
+            FmuParameter("k_chi", f("k_chi"), None, "N/m", f"Base spring stiffness{of}", d.k_chi)]
+    for i in range(1, d.n_links + 1):
+        k = i - 1
+        rows += [FmuParameter(f"l{i}", f("lengths"), k, "m", f"Length of link {i}{of}", d.lengths[k]),
+                 FmuParameter(f"rho{i}", f("rho"), k, "kg/m", f"Linear density of link {i}{of}", d.rho[k]),
+                 FmuParameter(f"EI{i}", f("EI"), k, "N.m2", f"Bending stiffness of link {i}{of}", d.EI[k]),
+                 FmuParameter(f"hub_mass{i}", f("hub_mass"), k, "kg", f"Hub mass at joint {i} (0 in the paper){of}",
+                              d.hub_mass[k]),
+                 FmuParameter(f"hub_inertia{i}", f("hub_inertia"), k, "kg.m2",
+                              f"Hub inertia at joint {i}, rotating with link {i} (0 in the paper){of}", d.hub_inertia[k])]
+    if damping:
+        for j, name in enumerate(lay.names()[lay.n_q:]):
+            rows.append(FmuParameter(f"zeta_{name}", f("modal_damping"), j, "1",
+                                     f"Modal damping ratio of {name} (0 in the paper){of}", d.modal_damping[j]))
+    return ParameterTable(rows)

@@ -89,11 +89,16 @@ def test_step_must_divide_stop_time(ssp_dir):
 
 
 def test_unknown_override_is_named(ssp_dir):
-    spec = scenarios.load("paper_wAFA", ssp_dir).override(["plant.no_such_parameter=1"])
-    with pytest.raises(CoSimulationError, match="plant.no_such_parameter"):
-        CoSimulation(spec, 1e-3, 0.002).run()
+    """An override is checked against the FMUs' parameters when it is applied; a binding that
+    bypasses that (a hand-made spec) is refused by the master before the run."""
+    with pytest.raises(SystemSpecError, match="plant has no parameter 'no_such_parameter'"):
+        scenarios.load("paper_wAFA", ssp_dir).override(["plant.no_such_parameter=1"])
     with pytest.raises(SystemSpecError, match="nobody"):
         scenarios.load("paper_wAFA", ssp_dir).override(["nobody.x=1"])
+    spec = scenarios.load("paper_wAFA", ssp_dir)
+    spec.parameters.setdefault("plant", {})["no_such_parameter"] = 1.0
+    with pytest.raises(CoSimulationError, match="plant.no_such_parameter"):
+        CoSimulation(spec, 1e-3, 0.002).run()
 
 
 def test_missing_fmu_file_is_named(ssp_dir, tmp_path):

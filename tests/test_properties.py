@@ -109,7 +109,8 @@ def test_plant_invalid_per_link_parameter_is_named(field, index, data):
     with pytest.raises(ParameterError) as info:
         PlantParameters(**{field: tuple(values)})
     msg = str(info.value)
-    assert msg.startswith(f"{field}[{index}]=") or (not math.isfinite(bad) and msg.startswith(f"{field}=")), msg
+    assert msg.startswith(f"{field}[{index}]="), msg          # non-finite values too: the element is named
+    assert (info.value.field, info.value.index) == (field, index)
 
 
 # ---------------------------------------------------------------- dead zone
@@ -270,4 +271,5 @@ def test_reference_invalid_parameter_is_named(field, bad):
     value = bad if field == "duration" else (0.0, bad, 0.0)
     with pytest.raises(ParameterError) as info:
         ReferenceParameters(**{field: value})
-    assert str(info.value).startswith(f"{field}="), str(info.value)
+    assert str(info.value).startswith(f"{field}=" if field == "duration" else f"{field}[1]="), str(info.value)
+    assert info.value.field == field and info.value.index == (None if field == "duration" else 1)

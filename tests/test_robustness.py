@@ -297,7 +297,7 @@ INVALID = [
     ("SlowController", "n_rules", 0, "n_rules=0: must be an integer >= 1"),
     ("SlowController", "n_rules", -3, "n_rules=-3: must be an integer >= 1"),
     ("SlowController", "fuzzy_width", 0.0, "fuzzy_width=0.0"),
-    ("SlowController", "nominal_mass_factor", 0.0, "nominal_mass_factor=0.0: must be > 0"),
+    ("SlowController", "nominal_mass_factor", 0.0, "nominal_mass_factor=0.0: must be finite and > 0"),
     ("FastController", "Q", -1.0, "Q: must be positive semi-definite"),
     ("FastController", "R", 0.0, "R: must be positive definite"),
     ("FastController", "R", -1.0, "R: must be positive definite"),
@@ -552,7 +552,7 @@ def test_cli_failure_mid_run_is_one_line_with_partial_csv(tmp_path, fmu_dir, ssp
 @pytest.mark.parametrize("args,text", [
     (["practical_wAFA", "--stop-time", "0.01", "--set", "plant.l1=-1"], "error: plant: initialization failed: .*l1=-1.0"),
     (["practical_wAFA", "--step", "3e-4", "--stop-time", "0.001"], "error: step 0.0003 does not divide"),
-    (["practical_wAFA", "--stop-time", "0.01", "--set", "plant.nosuch=1"], "error: .*plant.nosuch: no such variable"),
+    (["practical_wAFA", "--stop-time", "0.01", "--set", "plant.nosuch=1"], "error: override 'plant.nosuch=1': plant has no parameter 'nosuch'"),
 ])
 def test_cli_refusals_are_one_line_and_do_not_crash(tmp_path, fmu_dir, ssp_dir, args, text):
     """rc 1 (not a signal: the bad-parameter case segfaulted at exit before the fix)."""

@@ -110,8 +110,12 @@ def test_paper_default_step_is_stable_for_gauss_seidel_not_jacobi():
 
 
 def test_unknown_parameter_is_refused():
-    with pytest.raises(KeyError, match="nonsense"):
-        st.pure_components("paper_wAFA", {"plant": {"nonsense": 1.0}})
+    """An override the FMUs do not have is refused, as `--set` refuses it (one parser)."""
+    from orchestrator.system import SystemSpecError
+    with pytest.raises(SystemSpecError, match="plant has no parameter 'nonsense'"):
+        st.pure_components("paper_wAFA", ["plant.nonsense=1"])
+    with pytest.raises(SystemSpecError, match="expected instance.variable=value"):
+        st.pure_components("paper_wAFA", ["plant.l1"])
 
 
 # ------------------------------------------------------- the map is the master's sequence
