@@ -30,7 +30,6 @@ import platform
 import shutil
 import sys
 import tempfile
-import textwrap
 import time
 from pathlib import Path
 

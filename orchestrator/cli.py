@@ -11,122 +11,28 @@ stable steps, report.
 from __future__ import annotations
 
 import argparse
-import json
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .master import ALGORITHMS, CoSimulation, CoSimulationError, Results
+from .master import ALGORITHMS, CoSimulationError, Results
+from .runs import BUILD, build, run_scenario
 
-REPO = Path(__file__).resolve().parent.parent
-BUILD = Path("build")
-
-
-def _build(build_dir: Path, quiet=False):
-    from fmus.build import build_all
-    from . import scenarios
-    fmu_dir = build_dir / "fmus"
-    build_all(out_dir=fmu_dir, quiet=quiet)
-    # The shipped SSDs must match the FMUs just built (same variables and units).
-    for sc in scenarios.SCENARIOS.values():
-        shipped = (scenarios.SSD_DIR / f"{sc.name}.ssd").read_text()
-        if shipped != scenarios.ssd_text(sc, fmu_dir):
-            raise SystemExit(f"orchestrator/ssd/{sc.name}.ssd is stale: run `spacerobot ssd` and commit it")
-    ssps = scenarios.build_ssps(fmu_dir, build_dir / "ssp")
-    if not quiet:
-        for p in ssps.values():
-            print(f"packed {p}")
-    return fmu_dir, build_dir / "ssp"
-
-
-def versions() -> dict:
-    import fmpy
-    import scipy
-    out = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-           "fmpy": fmpy.__version__}
-    try:
-        from importlib.metadata import version
-        out["pythonfmu"] = version("pythonfmu")
-    except Exception:
-        pass
-    try:
-        out["git"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
-                                    text=True, timeout=5).stdout.strip()
-    except Exception:
-        pass
-    return out
-
-
-def run_scenario(name: str, step=None, stop_time=None, overrides=(), algorithm="gauss-seidel", out_dir=None,
-                 decimation=None, record=None, build_dir=BUILD, progress=True, check_stability=True,
-                 tag=None) -> Results:
-    from . import scenarios
-    spec = scenarios.load(name, build_dir / "ssp").override(list(overrides))
-    sc = scenarios.SCENARIOS.get(Path(name).stem)
-    step = step if step is not None else (sc.step if sc else 1e-3)
-    stop_time = stop_time if stop_time is not None else spec.stop_time
-    if decimation is None:
-        decimation = max(1, int(round(1e-3 / step)))       # record every ~1 ms by default
-    if check_stability and sc is not None:
-        _warn_if_unstable(sc.name, step, algorithm, overrides)
-    sim = CoSimulation(spec, step, stop_time, algorithm=algorithm, record=record, decimation=decimation,
-                       progress=progress)
-    t0 = time.perf_counter()
-    error = None
-    try:
-        results = sim.run()
-    except CoSimulationError as exc:
-        error, results = exc, exc.results
-    wall = time.perf_counter() - t0
-    meta = {"system": spec.name, "scenario": name, "step": step, "stop_time": stop_time, "algorithm": algorithm,
-            "decimation": decimation, "parameters": spec.parameters, "overrides": list(overrides),
-            "components": {k: str(v) for k, v in spec.components.items()}, "versions": versions(),
-            "wall_time_s": wall, "timing": sim.timing, "order": getattr(sim, "order", None),
-            "error": str(error) if error else None}
-    if results is not None:
-        results.metadata = meta
-        if out_dir is not None:
-            out_dir = Path(out_dir)
-            out_dir.mkdir(parents=True, exist_ok=True)
-            stem = tag or Path(name).stem
-            results.to_csv(out_dir / f"{stem}.csv")
-            (out_dir / f"{stem}.json").write_text(json.dumps(meta, indent=2, default=str))
-            print(f"wrote {out_dir / (stem + '.csv')} ({len(results.time)} rows) and {stem}.json")
-    if error is not None:
-        raise error
-    return results
-
-
-def _warn_if_unstable(name, step, algorithm, overrides):
-    """Warn when the linearized sampled loop (orchestrator/stability.py) is unstable at `step`;
-    one spectral-radius evaluation, plus the bisection for the limit only when it is."""
-    try:
-        from .stability import spectral_radius, stable_step
-        rho = spectral_radius(name, step, algorithm, overrides=list(overrides) or None)
-        if rho < 1.0:
-            return
-        limit = stable_step(name, algorithm, overrides=list(overrides) or None)["step"]
-    except Exception as exc:  # the analysis is advice; never block a run on it
-        print(f"note: stable-step analysis unavailable ({type(exc).__name__}: {exc})", file=sys.stderr)
-        return
-    print(f"WARNING: step {step:g} s exceeds the largest stable step {limit:.3g} s of {name} "
-          f"({algorithm}; spectral radius {rho:.4g} at {step:g} s): the sampled loop is expected to "
-          f"diverge. See `spacerobot stable-step {name}`.", file=sys.stderr)
+# Commands that live in their own modules: each provides `register(subparsers)`.
+COMMAND_MODULES = ("sweep", "validation")
 
 
 def cmd_build(args):
-    _build(Path(args.build_dir))
+    build(Path(args.build_dir), compile_kernels=not args.no_compile)
 
 
 def cmd_plant(args):
     """The plant FMU alone, from the paper's initial state, driven open loop by a smooth joint
     torque pulse (1 N m on each joint for 1 s, raised-cosine edges) that excites the modes."""
     import fmpy
-    fmu_dir, _ = _build(Path(args.build_dir), quiet=True)
+    fmu_dir, _ = build(Path(args.build_dir), quiet=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     h, T = args.step, args.stop_time
@@ -165,7 +71,8 @@ def cmd_plant(args):
 
 def cmd_run(args):
     out = Path(args.out)
-    _build(Path(args.build_dir), quiet=True) if not args.no_build else None
+    if not args.no_build:
+        build(Path(args.build_dir), quiet=True)
     try:
         run_scenario(args.scenario, step=args.step, stop_time=args.stop_time, overrides=args.set,
                      algorithm=args.algorithm, out_dir=out, decimation=args.decimation,
@@ -175,9 +82,8 @@ def cmd_run(args):
 
 
 def cmd_compare(args):
-    from . import scenarios
     if not args.no_build:
-        _build(Path(args.build_dir), quiet=True)
+        build(Path(args.build_dir), quiet=True)
     out = Path(args.out) / args.family
     results, errors = {}, {}
     for variant in ("wAFA", "woAFA"):
@@ -192,11 +98,7 @@ def cmd_compare(args):
             if exc.results is not None:
                 results[variant] = exc.results
             print(f"error: {exc}", file=sys.stderr)
-    try:
-        from .report import write_report
-    except ImportError:
-        print("report module not available; CSVs written", file=sys.stderr)
-        return
+    from .report import write_report
     meta = {"family": args.family, "errors": errors,
             "runs": {k: v.metadata for k, v in results.items()}}
     path = write_report(results, out, meta)
@@ -227,6 +129,7 @@ def main(argv=None):
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("build", help="build all FMUs and pack the scenario SSPs")
+    p.add_argument("--no-compile", action="store_true", help="numpy path only (no compiled kernels)")
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("plant", help="simulate the plant FMU alone (open-loop torque pulse)")
@@ -265,6 +168,16 @@ def main(argv=None):
 
     p = sub.add_parser("ssd", help="regenerate the shipped SSD files from the FMUs (developers)")
     p.set_defaults(func=cmd_ssd)
+
+    import importlib
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"orchestrator.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"orchestrator.{name}":
+                raise
+            continue
+        module.register(sub)
 
     args = parser.parse_args(argv)
     from .system import SystemSpecError

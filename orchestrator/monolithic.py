@@ -278,7 +278,6 @@ def _final(sol, loop, t_start, t_stop, y0, cfg):
 def study_case(name: str, arrangement: str | None = "joint_command", b=(5.0, 5.0), approximator=True,
                t_end: float = 20.0, **slow_kw) -> dict:
     """One monolithic run; returns the paper's metric max |e| over [18, 20] s and more."""
-    from dataclasses import replace as _replace
     dz = None if arrangement is None else DeadZoneParameters(
         b_l=tuple(-x for x in b), b_r=tuple(b), m_l=(1.0,) * len(b), m_r=(1.0,) * len(b), arrangement=arrangement)
     cfg = MonolithicConfig(slow=SlowControllerParameters(use_approximator=approximator, **slow_kw),

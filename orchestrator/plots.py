@@ -4,7 +4,7 @@ drawn together where the paper does. Every function takes {"wAFA": Results, "woA
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List
 
 import numpy as np
 

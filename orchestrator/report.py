@@ -24,7 +24,6 @@ If a run ends before 20 s, the window is its last 2 s and the report says so.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Dict, Optional
 
@@ -144,7 +143,7 @@ def _explanations(m: Dict[str, dict], meta: dict) -> list:
     lines = []
     arr = _arrangement(meta, "wAFA" if "wAFA" in m else "woAFA")
     w, wo = m.get("wAFA"), m.get("woAFA")
-    pw, pwo = PAPER["e_max"]["wAFA"], PAPER["e_max"]["woAFA"]
+    pw = PAPER["e_max"]["wAFA"]
     if arr == "joint_command":
         if w and w["e_max"][1] is not None and (w["e_max"][1] > AGREE_FACTOR * pw[1] or w["e_max"][2] > AGREE_FACTOR * pw[2]):
             lines.append(
@@ -211,7 +210,7 @@ def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict]
     figs = plots.all_figures(results, out_dir, tuple(window))
     (out_dir / "metrics.json").write_text(json.dumps({"ours": m, "paper": PAPER, "meta": meta}, indent=2, default=str))
 
-    L = [f"# DSC-wAFA vs DSC-woAFA: the paper's Figs. 4-15 and numbers", ""]
+    L = ["# DSC-wAFA vs DSC-woAFA: the paper's Figs. 4-15 and numbers", ""]
     runs = meta.get("runs", {})
     for v in VARIANTS:
         if v not in results:

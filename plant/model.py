@@ -373,7 +373,7 @@ class SpaceRobotModel:
     def positions(self, x, n_points: int = 21, gauss: bool = False) -> dict:
         """Points for plotting: base centre, joints O_1..O_n, points along each link, tip."""
         x = np.asarray(x, dtype=float)
-        lay, p = self.layout, self.params
+        lay = self.layout
         theta, E, L, LE, P, C = self._kinematics(x)
         r0c = -(self.m @ self._basis_positions(x, E, P)) / self.total_mass
         out = {"base": np.array([r0c.real, r0c.imag]), "joints": [], "links": [], "weights": []}

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from controllers.dead_zone import DeadZoneParameters, actuator_output
-from controllers.dsc import SlowControllerParameters
 from orchestrator.monolithic import ClosedLoop, MonolithicConfig, simulate
 from plant import table1
 

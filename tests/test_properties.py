@@ -22,7 +22,7 @@ from controllers.dsc import SlowController, SlowControllerParameters
 from controllers.fuzzy import FuzzyBasis
 from controllers.lqr import FastController, FastControllerParameters
 from controllers.reference import PROFILES, Reference, ReferenceParameters
-from plant import SpaceRobotModel, table1
+from plant import SpaceRobotModel
 from plant.parameters import ParameterError, PlantParameters
 
 settings.register_profile("ci", max_examples=25, deadline=None, derandomize=True,

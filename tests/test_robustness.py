@@ -14,7 +14,6 @@ a leak fails the test instead of killing the test session.
 """
 import json
 import math
-import os
 import re
 import shutil
 import subprocess

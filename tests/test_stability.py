@@ -17,7 +17,6 @@ Criterion, with A0 = max |tau(t_0)| (the torque the initial offset commands):
   the state away from the set-point (it may fall back later to a smaller oscillation, hence the
   maximum over the run and not the end).
 """
-import math
 
 import numpy as np
 import pytest
