@@ -230,6 +230,42 @@ class FastController:
         self.K, self.Xi, self.fast_subsystem = self.gain_at(q)
         self._K = np.ascontiguousarray(self.K)
 
+    def hold_spectral_radius(self, h: float) -> float:
+        """Spectral radius of the fast subsystem (Eq. 55, in real time: A/eps, B/eps) under this
+        gain held over h seconds (zero-order hold, tau_f = -K P sampled at the start of each
+        hold): below 1, the sampled fast loop is stable."""
+        fs, eps = self.fast_subsystem, self.eps
+        n, m = fs.B.shape
+        F = np.zeros((n + m, n + m))
+        F[:n, :n] = fs.A / eps
+        F[:n, n:] = fs.B / eps
+        E = expm(F * h)
+        return float(np.max(np.abs(np.linalg.eigvals(E[:n, :n] - E[:n, n:] @ self.K))))
+
+    def largest_stable_step(self, h_min: float = 1e-7, h_max: float = 1.0, rtol: float = 1e-3) -> float:
+        """The largest hold h for which `hold_spectral_radius(h)` < 1 (log-grid scan, 10 points
+        per decade, from h_min up to the first unstable h, then bisection to rtol); h_max if the
+        whole range is stable, 0 if h_min is not. What the FMU warns against: a communication
+        step beyond this makes the fast subsystem diverge or chatter on its own, whatever the
+        rest of the loop does (the whole loop's limit, orchestrator/stability.py, can be lower)."""
+        grid = np.geomspace(h_min, h_max, int(10 * np.log10(h_max / h_min)) + 1)
+        lo = None
+        for h in grid:
+            if self.hold_spectral_radius(h) < 1.0:
+                lo = h
+                continue
+            if lo is None:
+                return 0.0
+            hi = h
+            while hi / lo > 1 + rtol:
+                mid = np.sqrt(lo * hi)
+                if self.hold_spectral_radius(mid) < 1.0:
+                    lo = mid
+                else:
+                    hi = mid
+            return float(lo)
+        return float(h_max)
+
     def maybe_reschedule(self, t, q) -> bool:
         """Recompute the gain at q if t has reached the next multiple of reschedule_interval."""
         if t + 1e-12 < self._next_reschedule:

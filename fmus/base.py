@@ -45,7 +45,8 @@ from pythonfmu.variables import Boolean, Integer, Real
 
 from fmus import model_description
 from fmus.model_description import UNIT_DEFINITIONS
-from fmus.pythonfmu_compat import FMI_ENTRY_POINTS, fmi_entry, install_entry_points, reraise_from_entry
+from fmus.pythonfmu_compat import (FMI_ENTRY_POINTS, finalize_python_first, fmi_entry, install_entry_points,
+                                   reraise_from_entry)
 from plant.fmu_parameters import ParameterTable
 
 
@@ -80,6 +81,9 @@ class SpaceRobotSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # every module this FMU needs is imported by now: exit() must finalize Python before
+        # their C++ statics (fmus/pythonfmu_compat.py, workaround 3)
+        finalize_python_first(self.resources, type(self).__name__)
         self._units: Dict[str, str] = {}
         self._output_deps: Dict[str, List[str]] = {}
         self._initial_deps: Dict[str, Optional[List[str]]] = {}

@@ -9,6 +9,11 @@ paper's continuous-time LQR (`design` 0) or a discrete-time LQR for `sample_peri
 set it to the communication step); `reschedule_interval` > 0 recomputes it along the
 trajectory. tau_f is computed by the compiled kernel (controllers/kernel.c) when the FMU carries
 one (`compiled_kernels`), else in numpy.
+
+When initialization ends the FMU also computes the largest communication step its own sampled
+fast subsystem tolerates with this gain (FastController.largest_stable_step), and the first
+doStep with a longer step logs a warning naming both: a host that picks a step the design
+cannot hold hears it from the FMU (the whole loop's limit can be lower still).
 """
 from __future__ import annotations
 
@@ -35,6 +40,8 @@ class FastController(SpaceRobotSlave):
         self.out = np.zeros(n1)
         self._gain_state = None
         self._kernel = None
+        self._step_limit = float("inf")
+        self._checked_step = None
         self.register_table(fast_table(self.MODES))
         self.register_table(compiled.kernel_switch("tau_f"))
         names = lay.names()
@@ -69,6 +76,8 @@ class FastController(SpaceRobotSlave):
 
     def _reset_state(self):
         self._gain_state = self.controller.gain_state()
+        self._step_limit = self.controller.largest_stable_step()
+        self._checked_step = None
 
     def _compute_outputs(self):
         if self._kernel is not None:
@@ -82,6 +91,14 @@ class FastController(SpaceRobotSlave):
         self.out[:] = self.controller.output(u[:n1], u[N:N + n1], u[n1:N], u[N + n1:2 * N], u[2 * N:])
 
     def _step(self, t, h):
+        if h != self._checked_step:
+            self._checked_step = h
+            if h > self._step_limit:
+                design = self.controller.params.design
+                self.log(f"{self.instance_name}: communication step {h:g} s at t={t:g} is beyond {self._step_limit:.3g} s, "
+                         f"the largest step the {design} LQR's fast subsystem tolerates when its output is held "
+                         f"over a step: expect divergence or torque chatter (use a shorter step, or design=1 with "
+                         f"sample_period={h:g})", Fmi2Status.warning)
         # Gain scheduling happens at communication points, with the q measured there.
         if self.controller.maybe_reschedule(t + h, self.u[: self.layout.n_q]):
             self._gain_changed()

@@ -21,7 +21,7 @@ from .master import ALGORITHMS, CoSimulationError, Results
 from .runs import BUILD, build, run_scenario
 
 # Commands that live in their own modules: each provides `register(subparsers)`.
-COMMAND_MODULES = ("sweep", "validation")
+COMMAND_MODULES = ("sweep", "validation", "hosts")
 
 
 def cmd_build(args):

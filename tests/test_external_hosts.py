@@ -1,10 +1,15 @@
-"""The FMUs in hosts other than our master (issue 5, README, Running the FMUs in other hosts).
+"""The FMUs in hosts other than our master (docs/hosts.md).
 
 - libcosim (PyPI `libcosimpy`, optional extra `external`): the shipped SSPs run unchanged, and
   agree with our master in Jacobi mode (the same algorithm) to rounding; failures are clean.
+- Ecos (PyPI `ecospy`, extra `external`): the shipped SSPs, called as docs/hosts.md says, give
+  our Jacobi master's results; the `ecos` command-line tool runs every FMU and an SSP and exits
+  cleanly.
 - a minimal C host (tests/c_host/host.c, compiled here with gcc): the plant FMU runs in a
   process that is not Python, given the environment the docs describe, and gives exactly the
-  numbers fmpy gives.
+  numbers fmpy gives; every FMU exits cleanly from it (pythonfmu 0.7's exit order,
+  fmus/pythonfmu_compat.py workaround 3).
+- fmpy's own SSP runner: what docs/hosts.md says of it holds.
 
 Every external host runs in a child process: a crash there fails a test, not the session.
 """
@@ -18,12 +23,14 @@ import textwrap
 import zipfile
 from pathlib import Path
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from orchestrator import scenarios
+from orchestrator import hosts, scenarios
 from orchestrator.master import CoSimulation
 
 REPO = Path(__file__).resolve().parent.parent
@@ -222,9 +229,11 @@ def test_libcosim_invalid_parameter_fails_cleanly(ssp_dir):
 
 
 def test_external_extra_is_declared():
-    """pyproject's optional extra `external` names libcosimpy, and scripts/setup.sh installs it."""
+    """pyproject's optional extra `external` names libcosimpy, ecospy and tbb (its undeclared
+    libtbb), and scripts/setup.sh installs it."""
     text = (REPO / "pyproject.toml").read_text()
-    assert "external = [" in text and "libcosimpy" in text.split("external = [", 1)[1].split("]", 1)[0]
+    extra = text.split("external = [", 1)[1].split("]", 1)[0]
+    assert all(name in extra for name in ("libcosimpy", "ecospy", "tbb"))
     assert "external" in (REPO / "scripts" / "setup.sh").read_text()
 
 
@@ -236,25 +245,13 @@ def _fmi_headers():
 
 
 def _libpython():
-    """The shared libpython of the interpreter running the tests (the FMUs' Python)."""
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        return None
-    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
-    for d in (sysconfig.get_config_var("LIBDIR"), sys.base_prefix + "/lib"):
-        if d and (Path(d) / name).is_file():
-            return Path(d) / name
-    return None
+    return hosts.libpython()
 
 
 def host_environment(preload=True):
-    """What README, Running the FMUs in other hosts prescribes: the base Python as PYTHONHOME, the venv's
-    site-packages (numpy, scipy) on PYTHONPATH, libpython in the global symbol scope."""
-    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"),
-           "PYTHONHOME": sys.base_prefix,
-           "PYTHONPATH": sysconfig.get_paths()["purelib"]}
-    if preload:
-        env["LD_PRELOAD"] = str(_libpython())
-    return env
+    """What docs/hosts.md prescribes (orchestrator/hosts.py): the base Python as PYTHONHOME, the
+    venv's site-packages (numpy, scipy) on PYTHONPATH, libpython in the global symbol scope."""
+    return dict(hosts.host_environment(preload), PATH=os.environ.get("PATH", "/usr/bin:/bin"))
 
 
 @pytest.fixture(scope="module")
@@ -369,3 +366,235 @@ def test_c_host_without_site_packages_fails_at_instantiate(c_host, plant_unzippe
     env.pop("PYTHONPATH")
     res = run_c_host(c_host, plant_unzipped, md, env=env, n_steps=2)
     assert res.returncode == 1 and "No module named 'numpy'" in res.stderr and "fmi2Instantiate failed" in res.stderr
+
+
+# ---------------------------------------------------------------- every FMU exits cleanly
+HEAP_MESSAGE = ("free()", "corrupted", "double free", "malloc()", "munmap_chunk", "Segmentation fault")
+ALL_FMUS = ["SpaceRobotPlant", "Reference", "SlowController", "FastController", "DeadZoneActuator"]
+EXIT_RUNS = 10
+
+
+@pytest.fixture(scope="module")
+def unzipped(fmu_dir, tmp_path_factory):
+    root = tmp_path_factory.mktemp("unzipped")
+    for name in ALL_FMUS:
+        with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+            z.extractall(root / name)
+    return root
+
+
+def _generic_run(host, folder, md, n_steps=10):
+    """10 steps of 1 ms with every Real input at 0.1, the first outputs printed."""
+    real = [v for v in md.modelVariables if v.type == "Real"]
+    inputs = ",".join(f"{v.valueReference}=0.1" for v in real if v.causality == "input")
+    outputs = ",".join(str(v.valueReference) for v in real if v.causality == "output")
+    return subprocess.run([str(host), str(folder), md.coSimulation.modelIdentifier, md.guid, str(n_steps), "1e-3",
+                           "", inputs, outputs], env=host_environment(), capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_every_fmu_exits_cleanly_from_a_c_host(c_host, unzipped, fmu_dir, name):
+    """Instantiate, initialize, 10 steps, terminate, free, exit, 10 times per FMU: status 0 and
+    no heap message every time. Before the exit-order fix 19 of 25 such runs crashed inside
+    Py_FinalizeEx (scipy's _uarray static released after... see fmus/pythonfmu_compat.py)."""
+    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+    with ThreadPoolExecutor(2) as pool:
+        runs = list(pool.map(lambda _: _generic_run(c_host, unzipped / name, md), range(EXIT_RUNS)))
+    for r in runs:
+        assert r.returncode == 0 and len(r.stdout.splitlines()) == 11, (r.returncode, r.stderr[-2000:])
+        assert not any(m in r.stderr for m in HEAP_MESSAGE), r.stderr[-2000:]
+
+
+def test_the_fmu_library_stays_loaded_after_dlclose(unzipped):
+    """The exit-order fix registers a function of the FMU's library with __cxa_atexit: that is
+    safe only because glibc never unloads pythonfmu 0.7.0's library (its STB_GNU_UNIQUE
+    symbols). Checked in a child process: dlopen, dlclose, and the library is still there."""
+    lib = unzipped / "DeadZoneActuator" / "binaries" / "linux64" / "DeadZoneActuator.so"
+    code = textwrap.dedent(f"""
+        import ctypes, os
+        h = ctypes.CDLL({str(lib)!r}, mode=os.RTLD_NOW | os.RTLD_GLOBAL)
+        ctypes.CDLL(None).dlclose(ctypes.c_void_p(h._handle))
+        ctypes.CDLL({str(lib)!r}, mode=os.RTLD_NOLOAD)       # OSError if it was unloaded
+        print("still loaded")
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and "still loaded" in res.stdout, res.stderr
+
+
+# ---------------------------------------------------------------- Ecos
+def _ecos_available():
+    try:
+        hosts.import_ecospy()
+    except ImportError:
+        return False
+    return True
+
+
+needs_ecos = pytest.mark.skipif(not _ecos_available(), reason="ecospy not installed (pip install -e '.[external]')")
+
+# Runs an SSP in Ecos as docs/hosts.md tells a user to; prints JSON {"values", "names", "checks"}.
+_ECOS_RUN = textwrap.dedent(r"""
+    import json, sys
+    from orchestrator.hosts import import_ecospy
+    EcosSimulation = import_ecospy().EcosSimulation
+    ssp, step, n_steps, names, checks = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), \
+        json.loads(sys.argv[4]), json.loads(sys.argv[5])
+    sim = EcosSimulation(step_size=step, ssp_path=ssp)
+    sim.init(parameter_set=sys.argv[6])              # the SSP's one parameter set: the scenario's name
+    got = {k: getattr(sim, "get_" + kind)(k) for k, kind in checks.items()}
+    rows = []
+    for k in range(n_steps):
+        sim.step()
+        rows.append([sim.get_real(n) for n in names])
+    sim.terminate()
+    sim.free()
+    print(json.dumps({"values": rows, "checks": got}))
+""")
+# (Ecos name, our master's record): plant states; what the plant and the actuator receive
+ECOS_COMPARED = ([(f"plant::{v}", f"plant.{v}") for v in PLANT_OUT]
+                 + [(f"plant::tau{i}", f"actuator.tau{i}") for i in range(3)]
+                 + [(f"actuator::tau_c{i}", f"slow_controller.tau_c{i}") for i in range(3)]
+                 + [(f"actuator::tau_f{i}", f"fast_controller.tau_f{i}") for i in range(3)])
+
+
+def run_ecos(ssp, step, n_steps, names, checks, parameter_set):
+    res = subprocess.run([sys.executable, "-c", _ECOS_RUN, str(ssp), repr(step), str(n_steps), json.dumps(names),
+                          json.dumps(checks), parameter_set], capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert res.returncode == 0, f"Ecos host died (rc {res.returncode}):\n{res.stderr[-3000:]}"
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    out["log"] = res.stdout + res.stderr
+    return out
+
+
+@needs_ecos
+@pytest.mark.parametrize("name", ["practical_wAFA", "practical_woAFA"])
+def test_ecos_runs_the_shipped_ssp_like_our_jacobi_master(ssp_dir, name):
+    """The shipped SSP in Ecos (EcosSimulation(ssp_path), init(parameter_set=<scenario>)) at 1 ms
+    for 0.3 s: every parameter of the SSP is applied (read back), and the plant's states and the
+    torques the plant and the actuator receive equal our Jacobi master's to 1e-9 of each
+    variable's range (Ecos is Jacobi: every FMU steps, then outputs go to inputs; measured
+    equal to the last bit). Ecos reads a feedthrough FMU's outputs after its new inputs are set,
+    so what its inputs receive is the comparable quantity, not its outputs."""
+    h, T = 1e-3, 0.3
+    n = int(round(T / h))
+    checks = {"plant::hub_inertia1": "real", "fast_controller::design": "integer", "fast_controller::R": "real",
+              "slow_controller::hub_inertia2": "real", "slow_controller::use_approximator": "bool"}
+    ec = run_ecos(ssp_dir / f"{name}.ssp", h, n, [e for e, _ in ECOS_COMPARED], checks, name)
+    assert ec["checks"] == {"plant::hub_inertia1": 0.05, "fast_controller::design": 1, "fast_controller::R": 30.0,
+                            "slow_controller::hub_inertia2": 0.05,
+                            "slow_controller::use_approximator": name.endswith("_wAFA")}, ec["checks"]
+    ours = CoSimulation(scenarios.load(name, ssp_dir), h, T, algorithm="jacobi", record=[r for _, r in ECOS_COMPARED],
+                        quiet=True).run().values[1:]
+    got = np.array(ec["values"])
+    scale = np.maximum(np.abs(ours).max(axis=0), 1e-300)
+    rel = np.abs(got - ours).max(axis=0) / scale
+    assert np.all(rel < 1e-9), dict(zip([r for _, r in ECOS_COMPARED], rel))
+    assert np.ptp(ours[:, :3], axis=0).max() > 0.01
+
+
+@pytest.fixture(scope="module")
+def ecos_tool():
+    if not _ecos_available():
+        pytest.skip("ecospy not installed")
+    return hosts.ecos_command()
+
+
+def _ecos_cli(ecos_tool, target, cwd, extra=(), level="warn"):
+    argv, env = ecos_tool
+    env = dict(env, PATH=os.environ.get("PATH", "/usr/bin:/bin"))
+    return subprocess.run(argv + ["simulate", "--path", str(target), "--stepSize", "0.001", "--stopTime", "0.0101",
+                                  "--noParallel", "-l", level, *extra],
+                          env=env, cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("name", ALL_FMUS + ["practical_wAFA.ssp"])
+def test_ecos_tool_runs_and_exits_cleanly(ecos_tool, fmu_dir, ssp_dir, tmp_path, name):
+    """The `ecos` command-line tool, 10 runs each on every FMU and on a shipped SSP (with its
+    parameter set): exit status 0 and no heap message every time (before the exit-order fix,
+    four of the five FMUs and the SSP crashed at exit, status 139); the SSP run writes its CSV."""
+    ssp = name.endswith(".ssp")
+    target = ssp_dir / name if ssp else fmu_dir / f"{name}.fmu"
+    extra = ("--parameterSet", "practical_wAFA") if ssp else ("--noCsv",)
+    with ThreadPoolExecutor(2) as pool:
+        runs = list(pool.map(lambda k: _ecos_cli(ecos_tool, target, tmp_path / str(k), extra),
+                             [(tmp_path / str(k)).mkdir() or k for k in range(EXIT_RUNS)]))
+    for r in runs:
+        assert r.returncode == 0, (r.returncode, (r.stdout + r.stderr)[-2000:])
+        assert not any(m in r.stdout + r.stderr for m in HEAP_MESSAGE), (r.stdout + r.stderr)[-2000:]
+    if ssp:
+        csv = (tmp_path / "0" / "practical_wAFA.csv").read_text().splitlines()
+        assert len(csv) == 12 and "plant::q1" in csv[0]          # t = 0 and 11 steps
+
+
+# ---------------------------------------------------------------- a step the design cannot hold
+@needs_libcosim
+def test_libcosim_paper_loop_at_1ms_warns_naming_the_step(ssp_dir):
+    """The paper's FMUs at 1 ms in libcosim: the fast controller's warning names the step and its
+    limit at the first step, before the plant reports the divergence."""
+    lc = run_libcosim(ssp_dir / "paper_wAFA.ssp", 1e-3, 20, record=["plant.q1"])
+    first_warning = lc["log"].find("communication step 0.001 s at t=0 is beyond")
+    assert first_warning >= 0, lc["log"][-3000:]
+    assert "the largest step the continuous LQR's fast subsystem tolerates" in lc["log"]
+    divergence = lc["log"].find("diverged")
+    assert divergence < 0 or first_warning < divergence
+
+
+@needs_ecos
+def test_ecos_paper_loop_at_1ms_warns_naming_the_step(ecos_tool, ssp_dir, tmp_path):
+    """The same in the ecos tool, run as docs/hosts.md says (--debugLogging -l debug: Ecos shows
+    FMU messages only then, and pythonfmu forwards them only with debug logging on): the
+    warning naming the step comes first, then the plant's divergence message."""
+    r = _ecos_cli(ecos_tool, ssp_dir / "paper_wAFA.ssp", tmp_path,
+                  ("--parameterSet", "paper_wAFA", "--noCsv", "--debugLogging"), level="debug")
+    log = r.stdout + r.stderr
+    warning = log.find("communication step 0.001 s at t=0 is beyond")
+    assert warning >= 0, log[-3000:]
+    assert warning < log.find("beyond the small-deflection bound"), log[-3000:]
+
+
+# ---------------------------------------------------------------- the SSD files
+@pytest.mark.parametrize("name", list(scenarios.SCENARIOS))
+def test_shipped_ssds_validate_against_ssp_1_0(name):
+    """Each shipped SSD: valid against fmpy's SSP 1.0 schemas (SSD, and SSV for the inline
+    parameter sets), every connector unit defined in ssd:Units, one parameter set named after
+    the scenario, and the scenario's stop time in DefaultExperiment."""
+    from xml.etree import ElementTree
+    from orchestrator.system import SSD_NS, validate_ssd
+    text = (scenarios.SSD_DIR / f"{name}.ssd").read_text()
+    assert validate_ssd(text) == []
+    root = ElementTree.fromstring(text)
+    assert {ps.get("name") for ps in root.iter(f"{{{SSD_NS['ssv']}}}ParameterSet")} == {name}
+    assert float(root.find("ssd:DefaultExperiment", SSD_NS).get("stopTime")) == scenarios.SCENARIOS[name].stop_time
+
+
+def test_validate_ssd_finds_an_undefined_unit():
+    from orchestrator.system import validate_ssd
+    text = (scenarios.SSD_DIR / "practical_wAFA.ssd").read_text()
+    broken = text.replace('<ssc:Unit name="rad/s2">', '<ssc:Unit name="rad/s3">')
+    assert any("unit 'rad/s2' is not defined" in p for p in validate_ssd(broken))
+
+
+# ---------------------------------------------------------------- fmpy's SSP runner
+def test_fmpy_simulate_ssp_does_what_the_docs_say(ssp_dir):
+    """docs/hosts.md on fmpy 0.3.32's simulate_ssp: the shipped SSP loads and runs (Jacobi, at
+    the given step) once the parameters are passed as fmpy wants them (hosts.fmpy_parameter_set:
+    typed values, names prefixed by the component), but every input starts at 0.0 with no
+    exchange at t = 0, so the first step runs the slow controller from zero inputs: its filter
+    latches v2d(0) = 0 and the joint torque of the first steps is kN m instead of tens. The
+    result therefore differs from our Jacobi master: measured 0.118 rad in q1 over 0.3 s. Rows
+    are labelled with the step's start time."""
+    from fmpy.ssp.simulation import simulate_ssp
+    ssp = ssp_dir / "practical_wAFA.ssp"
+    h, T = 1e-3, 0.3
+    r = simulate_ssp(str(ssp), stop_time=T, step_size=h, parameter_set=hosts.fmpy_parameter_set(ssp))
+    n = int(round(T / h))
+    assert len(r) == n                                        # one row per step, none for t = 0,
+    assert r["time"][0] == 0.0 and r["time"][-1] == pytest.approx(T - h)     # labelled with its start
+    torques = [f"actuator.tau{i}" for i in range(3)]
+    ours = CoSimulation(scenarios.load("practical_wAFA", ssp_dir), h, T, algorithm="jacobi",
+                        record=["plant.q1"] + torques, quiet=True).run()
+    kick = max(np.max(np.abs(r[name][:5])) for name in torques)
+    print(f"fmpy's first-step torque {kick:.0f} N m; ours at most {max(np.max(np.abs(ours[n])) for n in torques):.0f}")
+    assert kick > 500.0                                                    # the first-step kick
+    assert max(np.max(np.abs(ours[name])) for name in torques) < 100.0
+    assert 0.05 < np.max(np.abs(r["plant.q1"] - ours["plant.q1"][1:])) < 0.5

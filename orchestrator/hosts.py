@@ -1,0 +1,123 @@
+"""What a host other than our master needs to run the FMUs, and the external masters we test.
+
+Our FMUs embed this Python (pythonfmu). A host that is not this Python must therefore provide:
+the base Python as PYTHONHOME, a site-packages with numpy and scipy (this venv's) on
+PYTHONPATH, and libpython in the global symbol scope (LD_PRELOAD, or dlopen RTLD_GLOBAL
+before the FMU). `host_environment()` computes exactly that for the Python running it;
+`spacerobot host-env` prints it as shell assignments (docs/hosts.md).
+
+Ecos (PyPI `ecospy`, the `external` extra): its binaries need libtbb.so.12, which ecospy does
+not declare; the `tbb` wheel provides it in <prefix>/lib. `import_ecospy()` loads it before
+ecospy (RTLD_GLOBAL, found through the tbb distribution's own file list, so it works for
+venv, --user and system installs alike); `ecos_command()` is the `ecos` command-line tool with
+the environment it needs (the wheel ships it without the execute bit).
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import stat
+import sys
+import sysconfig
+from pathlib import Path
+from typing import Dict, List, Optional, Tuple
+
+
+def libpython() -> Optional[Path]:
+    """The shared libpython of this interpreter (None for a statically linked Python)."""
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        return None
+    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
+    for d in (sysconfig.get_config_var("LIBDIR"), sys.base_prefix + "/lib"):
+        if d and name and (Path(d) / name).is_file():
+            return Path(d) / name
+    return None
+
+
+def host_environment(preload: bool = True) -> Dict[str, str]:
+    """The environment a non-Python host needs for our FMUs (module docstring)."""
+    env = {"PYTHONHOME": sys.base_prefix, "PYTHONPATH": sysconfig.get_paths()["purelib"]}
+    lib = libpython()
+    if preload and lib is not None:
+        env["LD_PRELOAD"] = str(lib)
+    return env
+
+
+def tbb_library() -> Optional[Path]:
+    """libtbb.so.12 from the installed `tbb` distribution, or None."""
+    from importlib.metadata import PackageNotFoundError, distribution
+    try:
+        files = distribution("tbb").files or []
+    except PackageNotFoundError:
+        return None
+    for f in files:
+        if f.name == "libtbb.so.12":
+            path = Path(f.locate()).resolve()
+            if path.is_file():
+                return path
+    return None
+
+
+def import_ecospy():
+    """ecospy, with libtbb loaded first; ImportError saying what is missing otherwise."""
+    lib = tbb_library()
+    if lib is not None:
+        ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL)
+    try:
+        import ecospy
+    except OSError as exc:          # the library ecospy's binaries need is not there
+        raise ImportError(f"ecospy cannot load its binaries ({exc}); install the external extra "
+                          f"(pip install -e '.[external]'), which brings libtbb through the tbb wheel") from None
+    return ecospy
+
+
+def ecos_command() -> Tuple[List[str], Dict[str, str]]:
+    """(argv prefix, environment) of the `ecos` command-line tool from ecospy, made executable,
+    with libtbb on LD_LIBRARY_PATH and what our FMUs need (host_environment)."""
+    import importlib.util
+    spec = importlib.util.find_spec("ecospy")
+    if spec is None or not spec.submodule_search_locations:
+        raise ImportError("ecospy is not installed (pip install -e '.[external]')")
+    binaries = Path(list(spec.submodule_search_locations)[0]) / "binaries"
+    exe = binaries / "ecos"
+    if not exe.is_file():
+        raise ImportError(f"no ecos executable in {binaries}")
+    for tool in (exe, binaries / "proxyfmu"):
+        if tool.is_file() and not os.access(tool, os.X_OK):
+            tool.chmod(tool.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
+    env = host_environment()
+    lib = tbb_library()
+    if lib is not None:
+        env["LD_LIBRARY_PATH"] = str(lib.parent)
+    return [str(exe)], env
+
+
+def shell_assignments() -> str:
+    """`spacerobot host-env`: the environment as `export NAME=value` lines."""
+    env = host_environment()
+    lines = [f"export {k}={v}" for k, v in env.items()]
+    lib = tbb_library()
+    if lib is not None:
+        lines.append(f"export LD_LIBRARY_PATH={lib.parent}${{LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}}   # Ecos: libtbb")
+    if libpython() is None:
+        lines.append("# this Python is linked statically: a non-Python host cannot embed it")
+    return "\n".join(lines)
+
+
+def register(subparsers):
+    p = subparsers.add_parser("host-env", help="the environment a non-Python host needs for the FMUs")
+    p.set_defaults(func=lambda args: print(shell_assignments()))
+
+
+def fmpy_parameter_set(ssp_path):
+    """The SSP's parameter bindings as the one `parameter_set` fmpy 0.3.32's `simulate_ssp`
+    accepts: a ParameterSet whose names are `component.variable`, with typed Python values (fmpy
+    never reads the components' bindings itself, and applies the strings of an SSD's Booleans
+    as True). See docs/hosts.md for what simulate_ssp still does differently."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet
+    from .system import read_ssp
+    spec = read_ssp(ssp_path)
+    kinds = {bool: "Boolean", int: "Integer", float: "Real"}
+    return ParameterSet(name=spec.name, parameters=[
+        Parameter(name=f"{inst}.{var}", type=kinds[type(value)], value=value)
+        for inst, values in spec.parameters.items() for var, value in values.items()])
