@@ -174,6 +174,12 @@ def interface(md) -> dict:
             "variables": variables, "outputDependencies": deps}
 
 
+# Parameters whose start value records the build, not the model: `compiled_kernels` starts true
+# only where the build found a C compiler (the switch selects a path, changing no number beyond
+# round-off), so FMUs built on two machines may differ there.
+BUILD_DEPENDENT_STARTS = frozenset({"compiled_kernels"})
+
+
 def compare_interface(shipped: dict, actual: dict) -> List[str]:
     """Differences between the shipped interface and the FMU's, one line each (empty: same)."""
     problems = []
@@ -187,6 +193,8 @@ def compare_interface(shipped: dict, actual: dict) -> List[str]:
             problems.append(f"variable {name}: missing (shipped as {theirs[name]['causality']})")
             continue
         for field in ("causality", "variability", "type", "unit", "valueReference", "start"):
+            if field == "start" and name in BUILD_DEPENDENT_STARTS:
+                continue
             if theirs[name][field] != ours[name][field]:
                 problems.append(f"variable {name}: {field} shipped {theirs[name][field]!r}, "
                                 f"this FMU {ours[name][field]!r}")
@@ -765,7 +773,7 @@ def validate(fmu, sets: Sequence[str] = (), step: Optional[float] = None, refere
             where = f"at t={c.at:<8.6g}" if c.worst > 0 else " " * 13
             verdict = "pass" if c.passed else f"FAIL ({c.worst / c.bound:.2g} x tolerance)"
             say(f"  {c.name:<{width}}  worst {c.worst:<9.3g} {where}  tolerance {c.bound:<9.3g} "
-                f"{'(absolute floor)' if c.floor else f'({tol.tag})':<17}  {verdict}")
+                f"{'(absolute floor)' if c.floor else f'({tol.tag})':<19}  {verdict}")
     if after:
         bad = [c.name for c in after if not c.passed]
         say(f"outputs right after each doStep ({ref.model}_ref_after_step.csv, what fmpy.simulate_fmu, libcosim "

@@ -218,6 +218,33 @@ def test_changed_model_description_fails(kit, tmp_path, capsys):
     assert "the model description differs from the shipped one" in out.splitlines()[-1]
 
 
+def test_interface_comparison_names_each_difference(kit):
+    """Every field of every variable is compared, except the start of `compiled_kernels`, which
+    records whether the build had a C compiler (BUILD_DEPENDENT_STARTS)."""
+    _, refs = kit
+    shipped = refs["SlowController"].interface
+    assert validation.compare_interface(shipped, shipped) == []
+    changed = json.loads(json.dumps(shipped))
+    by_name = {v["name"]: v for v in changed["variables"]}
+    by_name["compiled_kernels"]["start"] = not by_name["compiled_kernels"]["start"]
+    assert validation.compare_interface(shipped, changed) == []
+    by_name["c1"]["start"] = 12.0
+    by_name["tau_c0"]["causality"] = "local"
+    changed["variables"] = [v for v in changed["variables"] if v["name"] != "dqd2"]
+    changed["outputDependencies"]["tau_c1"] = ["q0"]
+    assert validation.compare_interface(shipped, changed) == [
+        "variable c1: start shipped 10.0, this FMU 12.0",
+        "variable dqd2: missing (shipped as input)",
+        "variable tau_c0: causality shipped 'output', this FMU 'local'",
+        f"output tau_c1: dependencies shipped {shipped['outputDependencies']['tau_c1']}, this FMU ['q0']"]
+
+
+def test_an_fmu_with_references_is_not_attached_twice(kit):
+    folder, refs = kit
+    with pytest.raises(ValueError, match="already carries reference results"):
+        validation.attach(folder / "Reference.fmu", refs["Reference"].files())
+
+
 def test_reference_dir_for_an_fmu_without_references(fmu_dir, reference_files, capsys):
     """The FMU as built by fmus.build (no extra/validation/): refused with a line that says what
     to pass; with --reference DIR it passes."""
