@@ -7,6 +7,9 @@ folder; every entry the FMU had stays byte-identical and in order, the files are
                             one row per communication point t_k = k h (h = 1 ms)
     <Model>_ref.csv         expected outputs: `time`, then every output, read at t_k after the
                             inputs of row k were set and before doStep(t_k, h)
+    <Model>_ref_after_step.csv  (direct-feedthrough FMUs) the outputs read right after
+                            doStep(t_k-1, h), labelled t_k: what a host that reads outputs only
+                            after doStep (fmpy.simulate_fmu, libcosim, Ecos) records
     <Model>_interface.json  the model description's interface as built (variables, value
                             references, types, causalities, variabilities, units, parameter
                             start values, output dependencies)
@@ -39,10 +42,10 @@ the inputs of t_k, not of t_k+1 (docs/validation.md says what to compare in such
 outputs, doStep.
 
 Why not `fmpy.util.validate_result`: its band is 10 % of each signal's range wide and tolerates
-a time shift of 2 % of the span, made for comparing different solvers. It passes a
+time shifts of +-1 % of the span, made for comparing different solvers. It passes a
 SlowController with c1 = 10.5 instead of 10 and a dead zone 10 % wider (0 outliers, measured).
 Here the FMU under test and the reference compute the same equations on the same inputs and
-time grid, so the comparison is pointwise, with the tolerances of `TOLERANCES`.
+time grid, so the comparison is pointwise, with the tolerances of `tolerance_for`.
 """
 from __future__ import annotations
 
@@ -103,16 +106,13 @@ PLANT_OTHER_STEP = Tolerance(2e-6, 1e-12, "integration error", (
     "m = 4 .. 100 (round-off only when the substep stays the same: m = 2, 3, 6, 9, 18); each run's "
     "error is at most about the reference's own (3.1e-7: its substep is within 1 % of h_max), so "
     "2e-6 leaves a factor 3 over their sum"))
-TOLERANCES = {model: ROUND_OFF for model in MODELS}
 
 
 def tolerance_for(model: str, same_step: bool) -> Tolerance:
     """The tolerance `validate` applies to `model`'s outputs. Only the plant's numbers depend on
     the step: the SlowController's update is exact for held inputs, the other FMUs are static
     (the FastController with its default reschedule_interval 0) or functions of time."""
-    if model == "SpaceRobotPlant" and not same_step:
-        return PLANT_OTHER_STEP
-    return TOLERANCES[model]
+    return PLANT_OTHER_STEP if model == "SpaceRobotPlant" and not same_step else ROUND_OFF
 
 
 # ------------------------------------------------------------------------------ tables
@@ -150,13 +150,16 @@ class Table:
 
 # ------------------------------------------------------------------------------ interface
 def _start(v):
+    """A variable's start value as a number (Real, Integer, Enumeration, Boolean) or its text."""
     if v.start is None:
         return None
     if v.type == "Real":
         return float(v.start)
     if v.type == "Boolean":
         return v.start.strip().lower() in ("true", "1")
-    return int(v.start)
+    if v.type in ("Integer", "Enumeration"):
+        return int(v.start)
+    return v.start
 
 
 def interface(md) -> dict:
@@ -311,7 +314,7 @@ def run_fmu(path, md, inputs: Table, step: float, parameters: Optional[Mapping[s
     outputs = [v.name for v in md.modelVariables if v.causality == "output"]
     for name in inputs.names:
         if name not in variables or variables[name].causality != "input":
-            raise RunFailed(f"the reference input {name!r} is not an input of this FMU")
+            raise RunFailed(f"in setup: the reference input {name!r} is not an input of this FMU")
     in_vr = [variables[n].valueReference for n in inputs.names]
     out_vr = [variables[n].valueReference for n in outputs]
     log = _Log()
@@ -320,8 +323,12 @@ def run_fmu(path, md, inputs: Table, step: float, parameters: Optional[Mapping[s
     callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     unzip = extract(str(path))
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName=md.modelName)
+    try:
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                          instanceName=md.modelName)      # loads the FMU's binary for this platform
+    except Exception as exc:
+        shutil.rmtree(unzip, ignore_errors=True)
+        raise RunFailed(f"loading its binary: {type(exc).__name__}: {exc}") from None
     values = np.empty((len(inputs.time), len(outputs)))
     after = np.empty_like(values)
     instantiated, where = False, "in fmi2Instantiate"
@@ -428,7 +435,8 @@ def _in_fmu_order(md, table: Table) -> Table:
 def dead_zone_sweep(md, t0_index: int) -> Table:
     """Rows after the closed loop that put each joint's tau_c + tau_f in every region of Eq. 21
     at the FMU's default widths b_l < 0 < b_r: 3 b_l, b_l - 1 ulp, b_l reached as tau_c alone
-    and as (b_l - 1) + 1, b_l + 1 ulp, b_l / 2, 0, and the mirror images on the right; joint 2
+    and as (b_l - 1) + 1 (exact for the default +-5), b_l + 1 ulp, b_l / 2, 0, and the mirror
+    images on the right; joint 2
     runs the sequence backwards. The base channel (no dead zone) gets a ramp of tau_c0 from -2 to
     2 N m and tau_f0 = 0.25. Every sequence is monotonic: no torque flips from row to row (the
     actuator would rightly warn about chatter)."""
@@ -504,8 +512,12 @@ class Reference:
         except json.JSONDecodeError as exc:
             raise ValueError(f"{origin}: unreadable JSON ({exc})") from None
         table = lambda kind: Table.from_csv(texts[kind], f"{origin}/{model}_{kind}")
+        inputs, expected = table("in.csv"), table("ref.csv")
         after = table("ref_after_step.csv") if texts["ref_after_step.csv"] is not None else None
-        return cls(model, table("in.csv"), table("ref.csv"), after, shipped, made)
+        for kind, t in (("ref.csv", expected), ("ref_after_step.csv", after)):
+            if t is not None and not np.array_equal(t.time, inputs.time):
+                raise ValueError(f"{origin}: {model}_{kind} is not on the time grid of {model}_in.csv")
+        return cls(model, inputs, expected, after, shipped, made)
 
 
 def _code_version() -> dict:
@@ -534,7 +546,7 @@ def make_reference(path: Path, md, inputs: Table, signal: str, source: dict, cod
             "stop_time": float(inputs.time[-1]), "rows": len(inputs.time), "inputs": signal,
             "input_source": source, "parameters": {**defaults, **path_switch},
             "outputs": "read at t_k after setting the inputs of row k, before doStep(t_k, step)",
-            "tolerance": TOLERANCES[md.modelName].as_dict(),
+            "tolerance": tolerance_for(md.modelName, True).as_dict(),
             "tolerance_at_other_steps": tolerance_for(md.modelName, False).as_dict(), "code": code,
             "warnings_logged": run.warnings}
     if feedthrough:

@@ -4,7 +4,7 @@ parameter fails naming the outputs; a repacked FMU still passes; bad input is on
 the hosts docs/validation.md describes (fmpy.simulate_fmu, libcosim, Ecos) reproduce the files
 it tells them to compare with.
 
-The tolerances are the kit's own (validation.TOLERANCES, with their reasons); the tests check
+The tolerances are the kit's own (validation.tolerance_for, with their reasons); the tests check
 that the FMUs meet them, and that what the docs promise about other hosts holds within them."""
 import importlib.util
 import json
