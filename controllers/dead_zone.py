@@ -131,22 +131,26 @@ def dead_zone_difference(tau_r, p: DeadZoneParameters) -> np.ndarray:
     return t - dead_zone(t, p)
 
 
-def actuator_output(tau_c, tau_f, p: DeadZoneParameters) -> np.ndarray:
+def actuator_output(tau_c, tau_f, p: DeadZoneParameters, D=None) -> np.ndarray:
     """Torque applied to the plant (length n+1) from the slow command tau_c (Eq. 34) and the
     fast command tau_f (Eq. 57).
 
     "slow_command":  tau = [tau_c0; D(tau_c_r)] + tau_f    (Eqs. 13, 19)
     "joint_command": tau = [tau_c0 + tau_f0; D(tau_c_r + tau_f_r)]
+
+    D is the joint map, Eq. 21's dead zone by default; the stability analysis passes its slope
+    (orchestrator/stability.py) to study the loop outside the dead band.
     """
+    D = (lambda t: dead_zone(t, p)) if D is None else D
     tau_c = np.asarray(tau_c, dtype=float)
     tau_f = np.asarray(tau_f, dtype=float)
     out = np.empty(tau_c.shape[0])
     if p.arrangement == "slow_command":
         out[0] = tau_c[0]
-        out[1:] = dead_zone(tau_c[1:], p)
+        out[1:] = D(tau_c[1:])
         out += tau_f
     else:
         s = tau_c + tau_f
         out[0] = s[0]
-        out[1:] = dead_zone(s[1:], p)
+        out[1:] = D(s[1:])
     return out

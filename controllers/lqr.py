@@ -307,8 +307,6 @@ class FastController:
         return np.concatenate((np.asarray(delta, float) * self._inv_eps2 - zb,
                                np.asarray(ddelta, float) * self._inv_eps))
 
-    def output(self, q, dq, delta, ddelta, tau_c, t=None) -> np.ndarray:
-        """tau_f = -K P (Eq. 57). If t is given, the gain is first rescheduled when due."""
-        if t is not None:
-            self.maybe_reschedule(t, q)
+    def output(self, q, dq, delta, ddelta, tau_c) -> np.ndarray:
+        """tau_f = -K P (Eq. 57)."""
         return -(self._K @ self.fast_state(q, dq, delta, ddelta, np.asarray(tau_c, float)))

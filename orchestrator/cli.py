@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .master import ALGORITHMS, CoSimulationError, Results
-from .runs import BUILD, build, run_scenario
+from .runs import BUILD, REPO, build, run_scenario
 
 # Commands that live in their own modules: each provides `register(subparsers)`.
 COMMAND_MODULES = ("sweep", "validation", "hosts")
@@ -120,6 +120,10 @@ def cmd_ssd(args):
     build_all(out_dir=fmu_dir, quiet=True)
     for p in scenarios.write_ssds(fmu_dir):
         print(f"wrote {p}")
+    from .loop import parameters_markdown
+    doc = REPO / "docs" / "parameters.md"
+    doc.write_text(parameters_markdown())
+    print(f"wrote {doc}")
 
 
 def main(argv=None):

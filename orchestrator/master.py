@@ -30,6 +30,7 @@ import shutil
 import sys
 import time as _time
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -283,7 +284,11 @@ class CoSimulation:
 
     def __init__(self, spec: SystemSpec, step: float, stop_time: float, start_time: float = 0.0,
                  algorithm: str = "gauss-seidel", record: Optional[Sequence[str]] = None,
-                 decimation: int = 1, progress: bool = False, quiet: bool = False):
+                 decimation: int = 1, progress: bool = False, quiet: bool = False,
+                 ticks_per_second: Optional[int] = None):
+        """ticks_per_second: None passes every step as exactly `step`, at t = start + k step; an
+        integer keeps time as an integer number of ticks, as libcosim does (nanoseconds:
+        1_000_000_000): t_k = start + k n / ticks, h_k = t_(k+1) - t_k, to reproduce its runs."""
         if algorithm not in ALGORITHMS:
             raise ConfigurationError(f"algorithm={algorithm!r}: must be one of {ALGORITHMS}")
         if not (step > 0 and math.isfinite(step)):
@@ -298,6 +303,12 @@ class CoSimulation:
         self.spec, self.step, self.start_time, self.stop_time = spec, float(step), float(start_time), float(stop_time)
         self.algorithm, self.record, self.decimation = algorithm, record, int(decimation)
         self.progress, self.quiet = progress, quiet
+        self.ticks = None
+        if ticks_per_second is not None:
+            step_ticks = round(step * ticks_per_second)
+            if step_ticks < 1 or abs(step_ticks / ticks_per_second - step) > 1e-12 * step:
+                raise ConfigurationError(f"step {step!r} is not a whole number of 1/{ticks_per_second} s ticks")
+            self.ticks = (int(step_ticks), int(ticks_per_second))
         self.timing: Dict[str, float] = {}
         self.order: Optional[List[str]] = None
 
@@ -310,6 +321,7 @@ class CoSimulation:
             instances = self._load(logger)
             self.order = execution_order(self.spec, instances)
             layout = _Layout(self.spec, instances, self.order, self.record, self.n_steps // self.decimation + 1)
+            self._instantiate(instances)
             self._initialize(instances, logger)
             self._loop(layout, logger, wall0)
             return layout.results()
@@ -341,10 +353,33 @@ class CoSimulation:
             raise
         return instances
 
+    @contextmanager
+    def open(self, initialize: bool = True):
+        """The system instantiated (and initialized) as `run` does it, as a `Session` whose loop
+        advances step range by step range (for FMU-state tests and interactive use); every FMU is
+        freed on leaving."""
+        logger = _Logger(quiet=self.quiet)
+        instances: Dict[str, _Instance] = {}
+        try:
+            instances = self._load(logger)
+            self.order = execution_order(self.spec, instances)
+            layout = _Layout(self.spec, instances, self.order, self.record, 1)
+            self._instantiate(instances)
+            session = Session(self, logger, instances, layout)
+            if initialize:
+                session.initialize()
+            yield session
+        finally:
+            for inst in instances.values():
+                inst.free()
+
+    def _instantiate(self, instances: Dict[str, _Instance]):
+        for n in self.order:
+            instances[n].instantiate()
+
     def _initialize(self, instances: Dict[str, _Instance], logger: _Logger):
         for n in self.order:
             inst = instances[n]
-            inst.instantiate()
             inst.slave.setupExperiment(startTime=self.start_time)
             inst.slave.enterInitializationMode()
             params = self.spec.parameters.get(n, {})
@@ -373,8 +408,13 @@ class CoSimulation:
                                    function="fmi2ExitInitializationMode", status=3, time=self.start_time)
 
     # ------------------------------------------------------------------ the loop
-    def _loop(self, layout: _Layout, logger: _Logger, wall0: float):
+    def _loop(self, layout: _Layout, logger: _Logger, wall0: float, k_from: int = 0, k_to: Optional[int] = None,
+              record=None):
+        """Communication points k_from .. k_to (exchange, record, doStep but after the last);
+        `record(t)` is called at every recording point (default: into the layout's arrays)."""
         h, start, n_steps, dec = self.step, self.start_time, self.n_steps, self.decimation
+        k_to = n_steps if k_to is None else k_to
+        record = layout.record if record is None else record
         io = [layout.io[n] for n in self.order]
         values = layout.values
         jacobi = self.algorithm == "jacobi"
@@ -382,8 +422,13 @@ class CoSimulation:
         next_report = 0.1
         t = start
         try:
-            for k in range(n_steps + 1):
-                t = start + k * h
+            for k in range(k_from, k_to + 1):
+                if self.ticks is None:
+                    t = start + k * h
+                else:
+                    n_ticks, tps = self.ticks
+                    t = start + k * n_ticks / tps
+                    h = start + (k + 1) * n_ticks / tps - t
                 t0 = _time.perf_counter()
                 recording = k % dec == 0
                 if jacobi and k > 0:
@@ -391,8 +436,8 @@ class CoSimulation:
                 else:
                     _exchange_gauss_seidel(io, values, recording)
                 if recording:
-                    layout.record(t)
-                if k == n_steps:
+                    record(t)
+                if k == k_to:
                     break
                 t1 = _time.perf_counter()
                 for x in io:
@@ -415,6 +460,25 @@ class CoSimulation:
                                function=failed.function, status=failed.status, time=t) from None
         finally:
             self.timing.update(exchange_s=t_exchange, do_step_s=t_step, steps=n_steps, t=t)
+
+
+class Session:
+    """An instantiated system (CoSimulation.open): `instances` by name (each with its fmpy
+    `slave`), `initialize()`, and `advance(k_from, k_to)`: the master's loop over those
+    communication points, returning the recorded variables (`names`) at each of them."""
+
+    def __init__(self, sim: CoSimulation, logger: _Logger, instances: Dict[str, _Instance], layout: _Layout):
+        self.sim, self.logger, self.instances, self.layout = sim, logger, instances, layout
+        self.names = layout.names
+
+    def initialize(self):
+        self.sim._initialize(self.instances, self.logger)
+
+    def advance(self, k_from: int, k_to: int) -> np.ndarray:
+        rows = []
+        sink = lambda t: rows.append(np.take(self.layout.values, self.layout.record_index))
+        self.sim._loop(self.layout, self.logger, _time.perf_counter(), k_from, k_to, sink)
+        return np.array(rows)
 
 
 class _CallFailed(Exception):

@@ -24,6 +24,7 @@ If a run ends before 20 s, the window is its last 2 s and the report says so.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Dict, Optional
 
@@ -138,9 +139,37 @@ def _arrangement(meta, variant):
         return cv.DEAD_ZONE_ARRANGEMENT
 
 
+def loop_figures(parameters: Optional[Dict[str, Dict[str, object]]] = None) -> dict:
+    """The numbers the explanations quote, computed from the configured models (the run's FMU
+    parameters over the defaults; orchestrator/loop.py), not copied: the dead band b of joint 1,
+    the rigid loop's stuck error b / (1 + c1 c2) and the band the paper's 0.1 rad on joint 2
+    would need, the approximator's integral gain beta1 |O|^2 at the target and the largest
+    |s1| of an equilibrium inside the band b / (1 + c1 c2 + c1 beta1 |O|^2 / lambda1), the base's
+    W-oscillator omega = sqrt(beta1 |O|^2 / M00) and decay c2 / (2 M00), M00 the nominal base
+    inertia M_ss[0, 0] at q_d."""
+    from .loop import components
+    params = {k: {n: v for n, v in d.items() if n != "compiled_kernels"}
+              for k, d in (parameters or {}).items() if k in ("reference", "plant", "slow_controller",
+                                                              "fast_controller", "actuator")}
+    c = components(params)
+    p = c.slow.params
+    qd, dqd, _ = c.reference.at(1e9)
+    O = c.slow.basis(np.concatenate([qd, dqd, qd, dqd]))
+    gain = p.beta1 * float(O @ O)
+    M00 = float(c.slow.rigid.M_ss(qd)[0, 0])
+    b = float(c.dead_zone.b_r[0])
+    return {"b": b, "c1": p.c1, "c2": p.c2, "stuck": b / (1 + p.c1 * p.c2), "band_for_paper_joint2": 0.1 * (1 + p.c1 * p.c2),
+            "equilibrium": b / (1 + p.c1 * p.c2 + p.c1 * gain / p.lambda1),
+            "beta1": p.beta1, "O2": float(O @ O), "gain": gain, "M00": M00, "omega": math.sqrt(gain / M00),
+            "decay": p.c2 / (2 * M00)}
+
+
 def _explanations(m: Dict[str, dict], meta: dict) -> list:
     """Why we differ, from docs/chosen_values.md (the monolithic study) applied to these runs."""
     lines = []
+    runs = meta.get("runs", {})
+    run_params = next((r.get("parameters") for r in runs.values() if r.get("parameters")), None)
+    f = loop_figures(run_params)
     arr = _arrangement(meta, "wAFA" if "wAFA" in m else "woAFA")
     w, wo = m.get("wAFA"), m.get("woAFA")
     pw = PAPER["e_max"]["wAFA"]
@@ -150,13 +179,15 @@ def _explanations(m: Dict[str, dict], meta: dict) -> list:
                 "- **DSC-wAFA joints do not converge to the paper's 5e-4 / 1.1e-4 rad.** With the dead zone on the "
                 "whole joint command (a physical actuator, our default `joint_command`), the approximator "
                 "(Eqs. 35-36: near q_d the fuzzy basis O(A) is almost constant, so W^T O + mu is a leaky integral "
-                "of s2 with gain beta1 |O|^2 ~ 17 and leak 0.01 1/s) turns the joint stuck in the dead band into "
+                f"of s2 with gain beta1 |O|^2 = {f['beta1']:g} x {f['O2']:.2f} = {f['gain']:.1f} and leak lambda1) "
+                "turns the joint stuck in the dead band into "
                 "a hunting limit cycle: the integral winds up while the joint sits in the band, pushes it out, "
                 "the frictionless joint overshoots. The monolithic continuous-time study (docs/chosen_values.md) "
                 "found no choice of eta2, fuzzy widths, dead-zone width or slope, reference shape or nominal "
                 "mismatch that removes it; peak joint errors stay ~1e-2 rad at 20 s and at 40 s. Equilibria "
-                "inside the band exist with |s1| < 2.9e-4 rad (the order of the paper's bounds), so the paper's "
-                "run may have landed in one; ours do not. In this configuration the late phase of the hunting "
+                "inside the band exist with |s1| < b / (1 + c1 c2 + c1 beta1 |O|^2 / lambda1) = "
+                f"{f['equilibrium']:.2g} rad (the order of the paper's bounds), so the paper's run may have "
+                "landed in one; ours do not. In this configuration the late phase of the hunting "
                 "is sensitive to rounding, so co-simulation and monolithic runs agree in amplitude, not pointwise.")
         if wo and wo["e_max"][1] is not None:
             pj = PAPER["e_max"]["woAFA"]
@@ -165,9 +196,9 @@ def _explanations(m: Dict[str, dict], meta: dict) -> list:
                    f"{_f(wo['e_max'][1])} and {_f(wo['e_max'][2])} rad against 0.03 and 0.1 "
                    f"(joint 1 {_verdict(wo['e_max'][1], pj[1])}, joint 2 {_verdict(wo['e_max'][2], pj[2])}). "
                    "A joint stops where |tau_c + tau_f| enters the band; on the rigid slow loop that is "
-                   "|s1| = b / (1 + c1 c2) = 5/201 = 0.025 rad for our +-5 N m (the paper gives no dead-zone "
-                   "numbers; controllers/chosen_values.py), and the paper's 0.1 rad on joint 2 would need a band "
-                   "of ~+-20 N m.")
+                   f"|s1| = b / (1 + c1 c2) = {f['b']:g}/{1 + f['c1'] * f['c2']:g} = {f['stuck']:.3g} rad for our "
+                   f"+-{f['b']:g} N m (the paper gives no dead-zone numbers; controllers/chosen_values.py), and the "
+                   f"paper's 0.1 rad on joint 2 would need a band of ~+-{f['band_for_paper_joint2']:.0f} N m.")
             if ratio and all(x is not None for x in ratio[1:]):
                 txt += (f" Here the fast controller's z_bar(tau_c) term (Eq. 14 with the slow command) cancels "
                         f"a fraction {ratio[1]:.2f} (joint 1) and {ratio[2]:.2f} (joint 2) of the slow command over "
@@ -177,8 +208,10 @@ def _explanations(m: Dict[str, dict], meta: dict) -> list:
         if w and wo and w["e_max"][0] is not None and wo["e_max"][0] is not None and w["e_max"][0] > wo["e_max"][0]:
             lines.append(
                 "- **The approximator slows the base** (no dead zone on the base channel): the base's W column and "
-                "the base inertia form a lightly damped oscillator, omega = sqrt(beta1 |O|^2 / M) ~ 0.56 rad/s "
-                "(period ~11 s), decaying at c2 / (2 M) ~ 0.18 1/s, so DSC-wAFA's base error at 18-20 s is larger "
+                f"the base inertia form a lightly damped oscillator, omega = sqrt(beta1 |O|^2 / M00) = "
+                f"{f['omega']:.2f} rad/s (period {2 * math.pi / f['omega']:.0f} s), decaying at c2 / (2 M00) = "
+                f"{f['decay']:.2f} 1/s (M00 = {f['M00']:.1f} kg m^2, the nominal base inertia at q_d), so "
+                "DSC-wAFA's base error at 18-20 s is larger "
                 "than DSC-woAFA's; the paper's base bounds (1.1e-3, 1.4e-3 rad) are of that order.")
     else:
         lines.append(

@@ -72,7 +72,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from controllers.dead_zone import DeadZoneParameters
+from controllers.dead_zone import DeadZoneParameters, actuator_output
 
 from . import loop as closed_loop
 from .loop import Components
@@ -98,20 +98,7 @@ def linear_actuator(p: DeadZoneParameters, slopes):
     """The actuator of Eqs. 13, 21 with D(tau) replaced by slopes * tau on the joints (the loop
     outside the dead band)."""
     slopes = np.asarray(slopes, float)
-
-    def actuator(tau_c, tau_f):
-        tau_c = np.asarray(tau_c, float)
-        out = np.empty(tau_c.shape[0])
-        if p.arrangement == "slow_command":
-            out[0] = tau_c[0]
-            out[1:] = slopes * tau_c[1:]
-            out += tau_f
-        else:
-            s = tau_c + tau_f
-            out[0] = s[0]
-            out[1:] = slopes * s[1:]
-        return out
-    return actuator
+    return lambda tau_c, tau_f: actuator_output(tau_c, tau_f, p, D=lambda t: slopes * t)
 
 
 class SampledLoop:

@@ -287,12 +287,6 @@ class SpaceRobotModel:
         g = self.m @ C
         return (C.conj().T @ (self.S @ d)).real - (g.conj() * (self.m @ d)).real / self.total_mass
 
-    def generalized_force(self, tau) -> np.ndarray:
-        """[tau; 0]: torques act on the q coordinates only (Eq. 8)."""
-        f = np.zeros(self.layout.n)
-        f[: self.layout.n_q] = tau
-        return f
-
     def accelerations(self, x, v, tau) -> np.ndarray:
         """x'' from Eq. 8 for torques tau = [tau0 .. taun]."""
         x = np.asarray(x, dtype=float)
@@ -352,13 +346,6 @@ class SpaceRobotModel:
         return W
 
     # ------------------------------------------------------------------ geometry
-    def base_position(self, x) -> np.ndarray:
-        """r0 from the centre-of-mass condition (Eq. 4), as (x, y)."""
-        x = np.asarray(x, dtype=float)
-        theta, E, L, LE, P, C = self._kinematics(x)
-        r0 = -(self.m @ self._basis_positions(x, E, P)) / self.total_mass
-        return np.array([r0.real, r0.imag])
-
     def centre_of_mass(self, x, n_points: int = 400) -> np.ndarray:
         """System centre of mass by direct quadrature of Eq. 3 (independent of the shape
         integrals; trapezoid-free Gauss rule on each link)."""

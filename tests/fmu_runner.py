@@ -1,40 +1,91 @@
-"""A minimal single-FMU driver for component tests (fmpy's FMU2Slave, values by name)."""
+"""The one single-FMU driver of the tests: fmpy's FMU2Slave, values by name, log kept.
+
+Debug logging is on for the status categories, as our master does (pythonfmu forwards no
+message otherwise), and every message is kept in `messages` as (status, text).
+"""
 from __future__ import annotations
 
 import shutil
 from contextlib import contextmanager
 
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+import numpy as np
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+
+class FmuDriver:
+    """One instance of the FMU at `path` (instantiated; `initialize` to use it). `unzip`: an
+    extracted copy to share between instances (then not deleted by `free`)."""
+
+    def __init__(self, path, name="instance", unzip=None):
+        self.md = read_model_description(str(path))
+        self.own_unzip = unzip is None
+        self.unzip = extract(str(path)) if unzip is None else unzip
+        variables = self.md.modelVariables
+        self.vr = {v.name: v.valueReference for v in variables}
+        self.type = {v.name: v.type for v in variables}
+        self.inputs = [v.name for v in variables if v.causality == "input"]
+        self.outputs = [v.name for v in variables if v.causality == "output"]
+        self.messages = []
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(self._log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._callbacks = cb
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.slave.instantiate(callbacks=cb, loggingOn=True)
+        self.slave.setDebugLogging(True, [c.name for c in self.md.logCategories if c.name.startswith("logStatus")])
+
+    def _log(self, env, instance, status, category, message):
+        self.messages.append((status, message.decode(errors="replace") if message else ""))
+
+    def errors(self):
+        return [m for s, m in self.messages if s >= 3]
+
+    def warnings(self):
+        return [m for s, m in self.messages if s == 1]
+
+    def initialize(self, parameters=None, start_time=0.0):
+        self.slave.setupExperiment(startTime=start_time)
+        self.slave.enterInitializationMode()
+        self.set_parameters(parameters or {})
+        self.slave.exitInitializationMode()
+
+    def set_parameters(self, parameters):
+        for name, value in parameters.items():
+            kind = self.type[name]
+            if kind == "Integer":
+                self.slave.setInteger([self.vr[name]], [int(value)])
+            elif kind == "Boolean":
+                self.slave.setBoolean([self.vr[name]], [bool(value)])
+            else:
+                self.slave.setReal([self.vr[name]], [float(value)])
+
+    def set(self, names, values):
+        self.slave.setReal([self.vr[n] for n in names], [float(v) for v in values])
+
+    def get(self, names=None):
+        return np.array(self.slave.getReal([self.vr[n] for n in (self.outputs if names is None else names)]))
+
+    def free(self):
+        try:
+            self.slave.terminate()
+        except Exception as exc:        # after a refused step terminate may fail: free anyway
+            self.messages.append((3, f"fmi2Terminate: {exc}"))
+        finally:
+            self.slave.freeInstance()
+            if self.own_unzip:
+                shutil.rmtree(self.unzip, ignore_errors=True)
 
 
 @contextmanager
 def open_fmu(path, instance_name="instance", parameters=None, start_time=0.0):
     """Instantiate, set parameters, initialize; yields (slave, vr by name). Always cleaned up."""
-    md = read_model_description(str(path))
-    unzip = extract(str(path))
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName=instance_name)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    types = {v.name: v.type for v in md.modelVariables}
-    slave.instantiate()
+    driver = FmuDriver(path, instance_name)
     try:
-        slave.setupExperiment(startTime=start_time)
-        slave.enterInitializationMode()
-        for name, value in (parameters or {}).items():
-            kind = types[name]
-            if kind == "Integer":
-                slave.setInteger([vr[name]], [int(value)])
-            elif kind == "Boolean":
-                slave.setBoolean([vr[name]], [bool(value)])
-            else:
-                slave.setReal([vr[name]], [float(value)])
-        slave.exitInitializationMode()
-        yield slave, vr
+        driver.initialize(parameters, start_time)
+        yield driver.slave, driver.vr
     finally:
-        try:
-            slave.terminate()
-        except Exception:
-            pass
-        slave.freeInstance()
-        shutil.rmtree(unzip, ignore_errors=True)
+        driver.free()

@@ -211,3 +211,46 @@ def test_bundled_imports_are_rewritable():
     for folder in ("plant", "controllers", "fmus"):
         for path in (REPO / folder).rglob("*.py"):
             rewrite_imports(path.read_text(), "pkg", str(path))       # raises on a plain import
+
+
+@pytest.mark.parametrize("name", ["practical_wAFA", "practical_woAFA"])
+def test_controllers_design_on_the_plant_bound_in_the_scenario(ssp_dir, name):
+    """The FastController and SlowController of a practical scenario, with the parameters its SSP
+    binds, give the outputs of the controllers designed in-process on the hub plant (0.05 kg m^2
+    per joint, written here independently of the scenario code), and not those designed on the
+    hub-free plant: a controller that modelled another plant than the one bound would fail."""
+    from controllers.lqr import FastControllerParameters
+    from orchestrator import scenarios
+    from plant.parameters import PlantParameters
+    spec = scenarios.load(name, ssp_dir)
+    hub = PlantParameters(hub_inertia=(0.05, 0.05))
+    fast = {p: FastController(FastControllerParameters(design="discrete", sample_period=1e-3, R=30.0, plant=plant))
+            for p, plant in (("hub", hub), ("paper", PlantParameters()))}
+    slow = {p: SlowController(SlowControllerParameters(use_approximator=name.endswith("_wAFA"), plant=plant))
+            for p, plant in (("hub", hub), ("paper", PlantParameters()))}
+    rng = np.random.default_rng(13)
+    names = ["q0", "q1", "q2", "xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi"]
+    with open_fmu(spec.components["fast_controller"], parameters=spec.parameters["fast_controller"]) as (s, vr):
+        for _ in range(10):
+            x = np.r_[np.array(table1.Q_DESIRED) + 0.2 * rng.normal(size=3), 0.01 * rng.normal(size=5)]
+            v, tau_c = 0.3 * rng.normal(size=8), 10 * rng.normal(size=3)
+            _fmu_set(s, vr, names + ["d" + n for n in names] + [f"tau_c{i}" for i in range(3)], np.r_[x, v, tau_c])
+            got = np.array(s.getReal([vr[f"tau_f{i}"] for i in range(3)]))
+            want = {p: f.output(x[:3], v[:3], x[3:], v[3:], tau_c) for p, f in fast.items()}
+            assert np.allclose(got, want["hub"], rtol=1e-10, atol=1e-10), (got, want["hub"])
+            assert not np.allclose(got, want["paper"], rtol=1e-3, atol=1e-6)
+    in_names = [f"{p}{i}" for p in ("q", "dq", "qd", "dqd") for i in range(3)]
+    with open_fmu(spec.components["slow_controller"], parameters=spec.parameters["slow_controller"]) as (s, vr):
+        # the second point's inputs differ from the first's: v2d' != 0, so M_ss_hat (where the
+        # hub inertia enters; h_ss does not see a constant inertia) shapes tau_c
+        q, dq, qd, z = np.array(table1.Q_INITIAL), rng.normal(size=3), np.array(table1.Q_DESIRED), np.zeros(3)
+        q2, dq2 = q + 0.01, dq + 0.5
+        _fmu_set(s, vr, in_names, np.r_[q, dq, qd, z])
+        s.getReal([vr["tau_c0"]])
+        s.doStep(0.0, 1e-3)
+        _fmu_set(s, vr, in_names, np.r_[q2, dq2, qd, z])
+        got = np.array(s.getReal([vr[f"tau_c{i}"] for i in range(3)]))
+        want = {p: c.output(c.update(c.initial_state(q, dq, qd, z), q, dq, qd, z, 1e-3), q2, dq2, qd, z)
+                for p, c in slow.items()}
+        assert np.allclose(got, want["hub"], rtol=1e-10, atol=1e-10), (got, want["hub"])
+        assert not np.allclose(got, want["paper"], rtol=1e-6, atol=1e-9)

@@ -44,13 +44,6 @@ ORDER_STEPS = (4e-5, 2e-5, 1e-5)
 BOUND_Q, BOUND_DELTA = 1.5e-4, 1e-4       # rad, m at the default step (2 x measured, docstring)
 
 
-@pytest.fixture(scope="module")
-def ssp_dir(fmu_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("ssp_convergence")
-    scenarios.build_ssps(fmu_dir, out)
-    return out
-
-
 def monolithic(use_approximator, dead_zone):
     cfg = MonolithicConfig(slow=SlowControllerParameters(use_approximator=use_approximator), dead_zone=dead_zone,
                            t_end=T, method="Radau", rtol=1e-9, atol=1e-11, max_step=1e-3, output_interval=GRID)
@@ -68,6 +61,7 @@ def cosim_errors(ssp_dir, name, h, mono, overrides=()):
     return float(np.max(np.abs(x[:, :3] - mono.x[:, :3]))), float(np.max(np.abs(x[:, 3:] - mono.x[:, 3:])))
 
 
+@pytest.mark.slow
 def test_first_order_convergence_smooth_loop(ssp_dir):
     mono = monolithic(False, DeadZoneParameters(b_l=(-TINY,) * 2, b_r=(TINY,) * 2))
     errs = [cosim_errors(ssp_dir, "paper_woAFA", h, mono, TINY_OVERRIDES) for h in ORDER_STEPS]
@@ -85,6 +79,7 @@ def test_first_order_convergence_smooth_loop(ssp_dir):
     assert eq[-1] < 2e-5
 
 
+@pytest.mark.slow
 def test_default_case_within_bound_and_shrinking(ssp_dir):
     mono = monolithic(True, DeadZoneParameters())
     h0 = scenarios.PAPER_STEP

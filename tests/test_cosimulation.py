@@ -7,63 +7,48 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.dead_zone import DeadZoneParameters, actuator_output
-from controllers.dsc import SlowController, SlowControllerParameters
-from controllers.lqr import FastController
-from controllers.reference import Reference
+from orchestrator import loop as closed_loop
 from orchestrator import scenarios
 from orchestrator.master import CoSimulation, CoSimulationError
 from orchestrator.system import Connection, SystemSpecError, SystemSpec
-from plant import SpaceRobotModel, table1
-from plant.integrator import PlantIntegrator
 
 REPO = Path(__file__).resolve().parent.parent
 Q = ["plant.q0", "plant.q1", "plant.q2"]
 
 
-@pytest.fixture(scope="module")
-def ssp_dir(fmu_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("ssp")
-    scenarios.build_ssps(fmu_dir, out)
-    return out
-
-
-def in_process_loop(h, n_steps, use_afa=True):
-    """The master's Gauss-Seidel sequence with the pure model objects, no FMI."""
-    model = SpaceRobotModel()
-    x0 = np.zeros(8)
-    x0[:3] = table1.Q_INITIAL
-    integ = PlantIntegrator(model, x0)
-    ref = Reference()
-    slow = SlowController(SlowControllerParameters(use_approximator=use_afa))
-    fast = FastController()
-    dz = DeadZoneParameters()
-    y = np.concatenate([x0, np.zeros(8)])
-    state = None
-    qs = [y[:3].copy()]
+def in_process_loop(scenario, h, n_steps, compiled):
+    """The master's Gauss-Seidel sequence on the pure models, no FMI: orchestrator/loop.py's
+    composition, configured from the scenario's parameters as the FMUs configure themselves."""
+    c = closed_loop.components(closed_loop.scenario_parameters(scenario), compiled=compiled)
+    lay = c.layout
+    N, n1 = lay.n, lay.n_q
+    y = c.plant.y0
+    qd, dqd, _ = c.reference.at(0.0)
+    state = c.slow.initial_state(y[:n1], y[N:N + n1], qd, dqd)
+    qs = [y[:n1].copy()]
     for k in range(n_steps):
-        qd, dqd, _ = ref.at(k * h)
-        q, dq = y[:3], y[8:11]
-        if state is None:
-            state = slow.initial_state(q, dq, qd, dqd)
-        tau_c = slow.output(state, q, dq, qd, dqd)
-        tau_f = fast.output(q, dq, y[3:8], y[11:], tau_c)
-        tau = actuator_output(tau_c, tau_f, dz)
-        y = integ.step(y, tau, h)
-        state = slow.update(state, q, dq, qd, dqd, h)
-        qs.append(y[:3].copy())
+        qd, dqd, _ = c.reference.at(k * h)
+        y, state, _ = closed_loop.gauss_seidel_step(c, y, state, qd, dqd, h)
+        qs.append(y[:n1].copy())
     return np.array(qs)
 
 
 @pytest.mark.parametrize("variant", ["wAFA", "woAFA"])
 def test_cosimulation_equals_in_process_loop(ssp_dir, variant):
-    """The FMUs and the master add nothing to the numerics: same code, same sequence, so the
-    trajectories agree to round-off (1e-9 rad over 0.05 s; chaotic growth is negligible here)."""
+    """The FMUs and the master add nothing to the numerics: on the numpy path (every FMU's
+    compiled_kernels false, the pure models on numpy) the same code in the same sequence gives
+    the same trajectory bitwise; with the FMUs' compiled kernels it agrees to 1e-9 rad over
+    0.05 s (round-off of the kernels, 1e-14, grown by the loop; chaotic growth is negligible)."""
     h, T = 5e-5, 0.05
-    spec = scenarios.load(f"paper_{variant}", ssp_dir)
-    res = CoSimulation(spec, h, T, record=Q).run()
-    ref = in_process_loop(h, int(round(T / h)), use_afa=(variant == "wAFA"))
-    err = np.max(np.abs(res.values - ref))
+    n = int(round(T / h))
+    name = f"paper_{variant}"
+    numpy_path = scenarios.load(name, ssp_dir).override(
+        [f"{inst}.compiled_kernels=false" for inst in ("plant", "slow_controller", "fast_controller", "actuator")])
+    res = CoSimulation(numpy_path, h, T, record=Q).run()
+    ref = in_process_loop(name, h, n, compiled=False)
+    assert np.array_equal(res.values, ref), np.max(np.abs(res.values - ref))
+    compiled = CoSimulation(scenarios.load(name, ssp_dir), h, T, record=Q).run()
+    err = np.max(np.abs(compiled.values - ref))
     assert err < 1e-9, err
     assert np.max(np.abs(ref[-1] - ref[0])) > 1e-3       # the robot moved
 
@@ -138,6 +123,24 @@ def test_shipped_ssds_are_up_to_date(fmu_dir):
     """orchestrator/ssd/*.ssd are what `spacerobot ssd` generates from the current FMUs."""
     for sc in scenarios.SCENARIOS.values():
         assert (scenarios.SSD_DIR / f"{sc.name}.ssd").read_text() == scenarios.ssd_text(sc, fmu_dir), sc.name
+
+
+def test_parameters_doc_is_up_to_date():
+    """docs/parameters.md is what `spacerobot ssd` generates from the parameter tables."""
+    assert (REPO / "docs" / "parameters.md").read_text() == closed_loop.parameters_markdown()
+
+
+def test_plant_value_binds_everywhere(ssp_dir):
+    """One place sets a plant parameter for the whole system (orchestrator/system.py): the
+    practical SSP binds the hub inertia to the plant and both controllers; `--set plant.X`
+    sets every copy; a later `--set slow_controller.X` sets that copy alone."""
+    spec = scenarios.load("practical_wAFA", ssp_dir)
+    for inst in ("plant", "slow_controller", "fast_controller"):
+        assert spec.parameters[inst]["hub_inertia1"] == 0.05
+    spec.override(["plant.l1=1.4", "plant.zeta_chi=0.01", "slow_controller.l1=1.5"])
+    assert spec.parameters["plant"]["l1"] == 1.4 and spec.parameters["fast_controller"]["l1"] == 1.4
+    assert spec.parameters["slow_controller"]["l1"] == 1.5          # the explicit mismatch
+    assert "zeta_chi" not in spec.parameters["fast_controller"]      # the controllers model no damping
 
 
 def test_cli_run_writes_csv_and_metadata(tmp_path):

@@ -18,7 +18,6 @@ import os
 import shutil
 import subprocess
 import sys
-import sysconfig
 import textwrap
 import zipfile
 from pathlib import Path
@@ -39,13 +38,6 @@ PLANT_OUT = ["q0", "q1", "q2", "dq0", "dq1", "dq2", "xi1_1", "xi1_2", "xi2_1", "
              "dxi1_1", "dxi1_2", "dxi2_1", "dxi2_2", "dchi"]
 RECORD = [f"plant.{v}" for v in PLANT_OUT] + [f"actuator.tau{i}" for i in range(3)] + \
          [f"slow_controller.tau_c{i}" for i in range(3)] + [f"fast_controller.tau_f{i}" for i in range(3)]
-
-
-@pytest.fixture(scope="module")
-def ssp_dir(fmu_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("ssp_external")
-    scenarios.build_ssps(fmu_dir, out)
-    return out
 
 
 # ---------------------------------------------------------------- libcosim
@@ -124,49 +116,6 @@ def _jacobi_step(name, default):
     return default, limit
 
 
-def jacobi_like_libcosim(spec, n_steps, step_ns):
-    """Our Jacobi sequence driven directly through FMU2Slave, but with libcosim's time
-    arithmetic: time points are integer nanoseconds, t_k = k ns / 1e9 and the step passed to
-    fmi2DoStep is h_k = t_(k+1) - t_k in double, which is not exactly 1e-3 from k = 8 on
-    (0.009 - 0.008 = 0.0009999999999999992)."""
-    from tests.test_fmu_state import Fmu
-    order = ["reference", "plant", "slow_controller", "fast_controller", "actuator"]
-    fmus = {n: Fmu(spec.components[n], n) for n in order}
-    try:
-        for n in order:
-            fmus[n].initialize(spec.parameters.get(n, {}))
-        conns = {n: [c for c in spec.connections if c.dst == n] for n in order}
-        values = {}
-
-        def read(n):
-            values.update({(n, v): x for v, x in zip(fmus[n].outputs, fmus[n].get())})
-
-        def write(n):
-            if conns[n]:
-                fmus[n].slave.setReal([fmus[n].vr[c.dst_var] for c in conns[n]],
-                                      [values[(c.src, c.src_var)] for c in conns[n]])
-        for n in order:             # consistent values at t0 (the master's chain; libcosim iterates)
-            if n != "plant":
-                write(n)
-            read(n)
-        write("plant")
-        rows = []
-        for k in range(n_steps):
-            t = k * step_ns / 1e9
-            h = (k + 1) * step_ns / 1e9 - t
-            for n in order:
-                fmus[n].slave.doStep(t, h)
-            for n in order:
-                read(n)
-            for n in order:
-                write(n)
-            rows.append([values[tuple(r.split("."))] for r in RECORD])
-        return np.array(rows)
-    finally:
-        for f in fmus.values():
-            f.free()
-
-
 @needs_libcosim
 def test_libcosim_runs_the_shipped_ssp_like_our_jacobi_master(ssp_dir):
     """practical_wAFA.ssp, unchanged, in libcosim's fixed-step algorithm at 1 ms for 0.5 s
@@ -176,7 +125,8 @@ def test_libcosim_runs_the_shipped_ssp_like_our_jacobi_master(ssp_dir):
     consistent values (libcosim iterates set/get in initialization mode, we resolve the chain
     at t0).
 
-    1. Driven with libcosim's step sizes (see jacobi_like_libcosim) our sequence gives
+    1. With libcosim's time arithmetic (integer nanoseconds, t_k = k n / 1e9 and
+       h_k = t_(k+1) - t_k, which is one ulp off 1e-3 from k = 8 on) our Jacobi master gives
        libcosim's numbers bitwise: same algorithm, same FMUs.
     2. Our master passes h = 1e-3 exactly; libcosim's steps differ from it by one ulp from
        k = 8 on, and the closed loop amplifies that to about 1e-13 of each variable's range
@@ -190,7 +140,8 @@ def test_libcosim_runs_the_shipped_ssp_like_our_jacobi_master(ssp_dir):
     assert lc["ok"], lc["error"]
     assert lc["steps"] == n and abs(lc["time"] - T) < 1e-12 and lc["values"].shape == (n, len(RECORD))
 
-    same_steps = jacobi_like_libcosim(scenarios.load("practical_wAFA", ssp_dir), n, int(round(h * 1e9)))
+    same_steps = CoSimulation(scenarios.load("practical_wAFA", ssp_dir), h, T, algorithm="jacobi", record=RECORD,
+                              quiet=True, ticks_per_second=1_000_000_000).run().values[1:]
     assert np.array_equal(same_steps, lc["values"]), np.abs(same_steps - lc["values"]).max()
 
     jacobi = CoSimulation(scenarios.load("practical_wAFA", ssp_dir), h, T, algorithm="jacobi", record=RECORD,
@@ -392,6 +343,7 @@ def _generic_run(host, folder, md, n_steps=10):
                            "", inputs, outputs], env=host_environment(), capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ALL_FMUS)
 def test_every_fmu_exits_cleanly_from_a_c_host(c_host, unzipped, fmu_dir, name):
     """Instantiate, initialize, 10 steps, terminate, free, exit, 10 times per FMU: status 0 and
@@ -507,6 +459,7 @@ def _ecos_cli(ecos_tool, target, cwd, extra=(), level="warn"):
                           env=env, cwd=cwd, capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ALL_FMUS + ["practical_wAFA.ssp"])
 def test_ecos_tool_runs_and_exits_cleanly(ecos_tool, fmu_dir, ssp_dir, tmp_path, name):
     """The `ecos` command-line tool, 10 runs each on every FMU and on a shipped SSP (with its

@@ -12,12 +12,12 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from fmpy import extract
 
 from orchestrator import scenarios
-from orchestrator.master import CoSimulation, execution_order
+from orchestrator.master import CoSimulation
 from plant import table1
+from tests.fmu_runner import FmuDriver
 
 H = 1e-3
 K1, K2 = 15, 40          # save at t1 = K1 h, compare the runs up to t2 = K2 h
@@ -63,41 +63,8 @@ CASES = {
 }
 
 
-class Fmu:
-    """One FMU instance through fmpy's FMU2Slave, values by name."""
-
-    def __init__(self, path, name="instance", unzip=None):
-        self.md = read_model_description(str(path))
-        self.own_unzip = unzip is None
-        self.unzip = extract(str(path)) if unzip is None else unzip
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.type = {v.name: v.type for v in self.md.modelVariables}
-        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
-        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.slave.instantiate()
-
-    def initialize(self, parameters=None):
-        s = self.slave
-        s.setupExperiment(startTime=0.0)
-        s.enterInitializationMode()
-        self.set_parameters(parameters or {})
-        s.exitInitializationMode()
-
-    def set_parameters(self, parameters):
-        for name, value in parameters.items():
-            kind = self.type[name]
-            if kind == "Integer":
-                self.slave.setInteger([self.vr[name]], [int(value)])
-            elif kind == "Boolean":
-                self.slave.setBoolean([self.vr[name]], [bool(value)])
-            else:
-                self.slave.setReal([self.vr[name]], [float(value)])
-
-    def get(self, names=None):
-        names = self.outputs if names is None else names
-        return np.array(self.slave.getReal([self.vr[n] for n in names]))
+class Fmu(FmuDriver):
+    """The tests' driver (tests/fmu_runner.py) with a run over a range of steps."""
 
     def run(self, k_from, k_to, inputs):
         """Steps k_from .. k_to - 1; the outputs at every communication point (after the inputs
@@ -110,14 +77,6 @@ class Fmu:
             self.slave.doStep(k * H, H)
         rows.append(self.get())
         return np.array(rows)
-
-    def free(self):
-        try:
-            self.slave.terminate()
-        finally:
-            self.slave.freeInstance()
-            if self.own_unzip:
-                shutil.rmtree(self.unzip, ignore_errors=True)
 
 
 @contextmanager
@@ -224,57 +183,32 @@ def test_two_instances_are_independent(fmu_dir, name):
 
 # ---------------------------------------------------------------- the whole co-simulation
 class Loop:
-    """The five FMUs of a shipped scenario driven directly through FMU2Slave, with the master's
-    Gauss-Seidel sequence (orchestrator/master.py: outputs without feedthrough, then the
-    feedthrough chain in execution order, then the inputs of the FMUs without feedthrough)."""
+    """The five FMUs of a shipped scenario in the master's own session (CoSimulation.open): the
+    master's sequence, step range by step range, with the instances at hand for their state."""
 
-    def __init__(self, scenario, fmu_dir):
-        self.spec = scenarios.system_spec(scenarios.SCENARIOS[scenario], fmu_dir)
-        self.fmus = {n: Fmu(p, n) for n, p in self.spec.components.items()}
-        for f in self.fmus.values():
-            f.feedthrough = any(u.dependencies for u in f.md.outputs)
-
-        class _Inst:                     # what execution_order reads
-            def __init__(self, f):
-                self.md, self.vars = f.md, {v.name: v for v in f.md.modelVariables}
-                self.feedthrough = f.feedthrough
-        self.order = execution_order(self.spec, {n: _Inst(f) for n, f in self.fmus.items()})
-        self.conns = {n: [c for c in self.spec.connections if c.dst == n] for n in self.order}
+    def __init__(self, scenario, ssp_dir):
+        spec = scenarios.load(scenario, ssp_dir)
+        self._open = CoSimulation(spec, H, K2 * H, quiet=True).open(initialize=False)
+        self.session = self._open.__enter__()
+        self.fmus = {n: inst.slave for n, inst in self.session.instances.items()}
+        self.keys = self.session.names
 
     def initialize(self):
-        for n in self.order:
-            self.fmus[n].initialize(self.spec.parameters.get(n, {}))
+        self.session.initialize()
 
     def run(self, k_from, k_to):
-        values, rows = {}, []
-        for k in range(k_from, k_to + 1):
-            for pass_feedthrough in (True, False):
-                for n in self.order:
-                    f = self.fmus[n]
-                    if f.feedthrough == pass_feedthrough and self.conns[n]:
-                        f.slave.setReal([f.vr[c.dst_var] for c in self.conns[n]],
-                                        [values[(c.src, c.src_var)] for c in self.conns[n]])
-                    if pass_feedthrough:
-                        values.update({(n, name): v for name, v in zip(f.outputs, f.get())})
-            rows.append([values[key] for key in sorted(values)])
-            if k == k_to:
-                break
-            for n in self.order:
-                self.fmus[n].slave.doStep(k * H, H)
-        self.keys = sorted(values)
-        return np.array(rows)
+        return self.session.advance(k_from, k_to)
 
     def free(self):
-        for f in self.fmus.values():
-            f.free()
+        self._open.__exit__(None, None, None)
 
 
 @pytest.fixture
-def loops(fmu_dir):
+def loops(ssp_dir):
     made = []
 
     def make():
-        loop = Loop("practical_wAFA", fmu_dir)
+        loop = Loop("practical_wAFA", ssp_dir)
         made.append(loop)
         return loop
 
@@ -283,50 +217,40 @@ def loops(fmu_dir):
         loop.free()
 
 
-def test_whole_cosimulation_state_is_bitwise(fmu_dir, loops):
-    """The closed loop (practical_wAFA, 1 ms): the driver here reproduces the master exactly
-    (bitwise, so it is the master's sequence); all five states saved at t1 and restored give
-    the same trajectory to t2 bitwise, also serialized and restored into five fresh instances;
-    fmi2Reset of all five repeats the run from t = 0 bitwise."""
+def test_whole_cosimulation_state_is_bitwise(ssp_dir, loops):
+    """The closed loop (practical_wAFA, 1 ms) in the master's session, run in two ranges, equals
+    one uninterrupted run bitwise; all five states saved at t1 and restored give the same
+    trajectory to t2 bitwise, also serialized and restored into five fresh instances; fmi2Reset
+    of all five repeats the run from t = 0 bitwise."""
     loop = loops()
     loop.initialize()
     head = loop.run(0, K1)
-    states = {n: f.slave.getFMUstate() for n, f in loop.fmus.items()}
-    blobs = {n: f.slave.serializeFMUstate(states[n]) for n, f in loop.fmus.items()}
+    states = {n: f.getFMUstate() for n, f in loop.fmus.items()}
+    blobs = {n: f.serializeFMUstate(states[n]) for n, f in loop.fmus.items()}
     first = loop.run(K1, K2)
 
-    spec = scenarios.load("practical_wAFA", _ssp_dir(fmu_dir))
-    master = CoSimulation(spec, H, K2 * H, record=[f"{n}.{v}" for n, v in loop.keys], quiet=True).run()
-    assert np.array_equal(master.values, np.vstack([head[:-1], first])), "driver != master"
+    spec = scenarios.load("practical_wAFA", ssp_dir)
+    master = CoSimulation(spec, H, K2 * H, quiet=True).run()
+    assert master.names == loop.keys
+    assert np.array_equal(master.values, np.vstack([head[:-1], first])), "ranges != one run"
 
     for n, f in loop.fmus.items():
-        f.slave.setFMUstate(states[n])
+        f.setFMUstate(states[n])
     again = loop.run(K1, K2)
     assert np.array_equal(first, again), np.abs(first - again).max()
 
     other = loops()
     other.initialize()
     for n, f in other.fmus.items():
-        f.slave.setFMUstate(f.slave.deSerializeFMUstate(blobs[n]))
+        f.setFMUstate(f.deSerializeFMUstate(blobs[n]))
     transferred = other.run(K1, K2)
     assert np.array_equal(first, transferred), np.abs(first - transferred).max()
 
     for f in loop.fmus.values():
-        f.slave.reset()
+        f.reset()
     loop.initialize()
     from_reset = loop.run(0, K2)
     assert np.array_equal(np.vstack([head[:-1], first]), from_reset)
     assert np.ptp(first, axis=0).max() > 1e-3          # the robot moved
 
 
-_SSP = {}
-
-
-def _ssp_dir(fmu_dir):
-    if fmu_dir not in _SSP:
-        import tempfile
-        from pathlib import Path
-        out = Path(tempfile.mkdtemp(prefix="ssp_state_"))
-        scenarios.build_ssps(fmu_dir, out)
-        _SSP[fmu_dir] = out
-    return _SSP[fmu_dir]

@@ -109,6 +109,7 @@ def test_accurate_for_any_step(plant_fmu, h, T):
     assert np.max(np.abs(out[-1, 8:] - ref[-1, 8:])) < 1e-4
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("trajectory", [0, 1, 2])
 def test_work_equals_energy_change_over_20s(plant_fmu, trajectory):
     """Over 20 s the work of the torques equals the change of T + U within 1e-6 relative. With

@@ -24,70 +24,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy import calloc, free
 
 from orchestrator import scenarios
 from orchestrator.master import CoSimulation, CoSimulationError
 from orchestrator.system import Connection, SystemSpec, read_ssp
 from plant import table1
+from tests.fmu_runner import FmuDriver
 
 REPO = Path(__file__).resolve().parent.parent
 H = 1e-3
 DISCARD, FATAL = 2, 4
 
 
-class LoggedFmu:
-    """An FMU instance whose log messages (status, text) are kept; debug logging on for the
-    status categories, as our master does (pythonfmu forwards nothing otherwise)."""
-
-    def __init__(self, path, name="inst"):
-        self.md = read_model_description(str(path))
-        self.unzip = extract(str(path))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.type = {v.name: v.type for v in self.md.modelVariables}
-        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
-        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
-        self.messages = []
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._cb = cb
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.slave.instantiate(callbacks=cb, loggingOn=True)
-        self.slave.setDebugLogging(True, [c.name for c in self.md.logCategories if c.name.startswith("logStatus")])
-
-    def _log(self, env, instance, status, category, message):
-        self.messages.append((status, message.decode(errors="replace") if message else ""))
-
-    def errors(self):
-        return [m for s, m in self.messages if s >= 3]
-
-    def initialize(self, parameters=None):
-        self.slave.setupExperiment(startTime=0.0)
-        self.slave.enterInitializationMode()
-        for name, value in (parameters or {}).items():
-            {"Integer": self.slave.setInteger, "Boolean": self.slave.setBoolean}.get(
-                self.type[name], self.slave.setReal)([self.vr[name]], [value])
-        self.slave.exitInitializationMode()
-
-    def set(self, names, values):
-        self.slave.setReal([self.vr[n] for n in names], [float(v) for v in values])
-
-    def get(self, names=None):
-        return np.array(self.slave.getReal([self.vr[n] for n in (names or self.outputs)]))
-
-    def free(self):
-        try:
-            self.slave.terminate()
-        finally:
-            self.slave.freeInstance()
-            shutil.rmtree(self.unzip, ignore_errors=True)
+LoggedFmu = FmuDriver      # the tests' one driver (tests/fmu_runner.py): messages kept
 
 
 # valid, non-trivial inputs per FMU (names in the FMU's input order)
@@ -414,13 +364,6 @@ def test_a_python_exception_in_an_fmi_call_is_harmless(fmu_dir):
 
 
 # ---------------------------------------------------------------- the master and the CLI
-@pytest.fixture(scope="module")
-def ssp_dir(fmu_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("ssp_robust")
-    scenarios.build_ssps(fmu_dir, out)
-    return out
-
-
 def _one_line(exc):
     text = str(exc)
     assert "\n" not in text, text

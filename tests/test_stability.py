@@ -35,13 +35,6 @@ NEAR_SET_POINT += [f"plant.q{i}_start={table1.Q_DESIRED[i] + 1e-3!r}" for i in r
 N_STEPS = 800
 
 
-@pytest.fixture(scope="module")
-def ssp_dir(fmu_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("ssp_stability")
-    scenarios.build_ssps(fmu_dir, out)
-    return out
-
-
 _limits = {}
 
 
@@ -152,6 +145,7 @@ def _check_above(run_it):
     assert a.max() >= 1e3 * a[0], (a[0], a.max())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("alg", [GS, JAC])
 def test_limit_against_cosimulation_paper(ssp_dir, alg):
     h_star = limit("paper_wAFA", alg, NEAR_SET_POINT)["step"]
@@ -174,6 +168,7 @@ def test_practical_scenario_stable_at_1ms_gauss_seidel(ssp_dir):
     assert np.max(np.abs(flex[-100:])) < 0.5 * np.max(np.abs(flex[:500]))
 
 
+@pytest.mark.slow
 def test_practical_limit_against_cosimulation(ssp_dir):
     h_star = limit("practical_wAFA", GS, NEAR_SET_POINT)["step"]
     # 150 steps: rho(1.1 h*) = 1.22 gives a linear growth of 1e13 (measured: 3.4e4 A0 at step 139)
