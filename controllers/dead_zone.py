@@ -6,7 +6,7 @@ Eq. 21, per joint i (the base channel has no dead zone, Eq. 19):
              = m_li (tau_i - b_li)   for tau_i <= b_li,        b_li < 0 < b_ri, m_li, m_ri > 0.
 Eq. 22: D_delta = tau_r - D(tau_r).
 
-Two arrangements (CONVENTIONS.md):
+Two arrangements (docs/conventions.md):
 - "slow_command" (Eqs. 13 and 19 as written): tau = [tau_c0; D(tau_c_r)] + tau_f;
 - "joint_command" (a physical actuator):      tau = [tau_c0 + tau_f0; D(tau_c_r + tau_f_r)].
 """

@@ -193,7 +193,7 @@ def fast_table(modes) -> ParameterTable:
 class FastController:
     """tau_f = -K P (Eq. 57), P = [z - z_bar; eps z'] from the plant's delta, delta'
     (Eqs. 14, 16), z = delta / eps^2, with z_bar of Eq. 14 using the slow command tau_c in
-    place of tau_s (CONVENTIONS.md: the dead zone is unknown to the controllers)."""
+    place of tau_s (docs/conventions.md: the dead zone is unknown to the controllers)."""
 
     def __init__(self, params: FastControllerParameters | None = None, q_design=None):
         self.params = p = FastControllerParameters() if params is None else params

@@ -32,7 +32,7 @@ class Scenario:
 
 
 # Default steps: the largest "round" step below the stable limit that `spacerobot stable-step`
-# reports for Gauss-Seidel (see README, "Stable communication steps").
+# reports for Gauss-Seidel (docs/stability.md).
 PAPER_STEP = 5e-5
 PRACTICAL_STEP = 1e-3
 PRACTICAL_HUB_INERTIA = 0.05       # kg m^2 per joint: a small motor and gearbox rotor

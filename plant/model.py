@@ -1,6 +1,6 @@
 """Equations of motion of the planar space robot with elastic base and flexible links.
 
-Eq. 8:  M(x) x'' + c(x, x') + K x + D x' = [tau; 0],  x = [q; xi; chi]  (CONVENTIONS.md).
+Eq. 8:  M(x) x'' + c(x, x') + K x + D x' = [tau; 0],  x = [q; xi; chi]  (docs/conventions.md).
 
 Derivation used here (equivalent to Eqs. 2-8, but cheap to evaluate):
 Planar vectors are complex numbers, E_j = exp(i theta_j) = e_xj and i E_j = e_yj. Relative to

@@ -1,4 +1,4 @@
-"""Plant parameters (Table 1 by default) and the state layout of CONVENTIONS.md."""
+"""Plant parameters (Table 1 by default) and the state layout of docs/conventions.md."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
@@ -114,7 +114,7 @@ class PlantParameters:
 
 @dataclass(frozen=True)
 class StateLayout:
-    """Coordinate order of CONVENTIONS.md: x = [q0..qn, xi_1_1..xi_n_kn, chi].
+    """Coordinate order of docs/conventions.md: x = [q0..qn, xi_1_1..xi_n_kn, chi].
 
     The full state is [x, x'] (length 2 N). Slices are into x.
     """

@@ -39,7 +39,7 @@ def initial_positions(modes) -> Tuple[float, ...]:
 
 @dataclass(frozen=True)
 class PlantSetup:
-    """How the plant FMU runs its model: the initial state [x0; v0] (CONVENTIONS.md order), the
+    """How the plant FMU runs its model: the initial state [x0; v0] (docs/conventions.md order), the
     RK4 substep fraction (plant/integrator.py) and the small-deflection bound."""
 
     x0: Tuple[float, ...]

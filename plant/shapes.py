@@ -1,6 +1,6 @@
 """Assumed modes (Eq. 1) and the shape integrals computed once per parameter set.
 
-Mode shapes follow CONVENTIONS.md, un-normalized so that xi is in metres:
+Mode shapes follow docs/conventions.md, un-normalized so that xi is in metres:
 - links 1..n-1, simply supported: phi_j(X) = sin(j pi X / l);
 - link n, cantilever clamped at O_n:
   phi_j(X) = cosh(b_j X) - cos(b_j X) - C_j (sinh(b_j X) - sin(b_j X)).

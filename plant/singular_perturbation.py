@@ -1,4 +1,4 @@
-"""Rigid slow subsystem and singular-perturbation blocks (Eqs. 9-18, CONVENTIONS.md).
+"""Rigid slow subsystem and singular-perturbation blocks (Eqs. 9-18, docs/conventions.md).
 
 Barred quantities are evaluated at the current q with delta = 0, delta' = 0.
 """

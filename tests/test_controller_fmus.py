@@ -145,7 +145,7 @@ def test_fast_controller_matches_pure_code(fmu_dir, compiled):
 
 def test_direct_feedthrough_has_no_delay(fmu_dir):
     """Set an input, read the output at the same communication point: it already reflects
-    the new input (CONVENTIONS.md: no hidden one-step delay)."""
+    the new input (docs/conventions.md: no hidden one-step delay)."""
     with open_fmu(fmu_dir / "DeadZoneActuator.fmu") as (s, vr):
         s.setReal([vr["tau_c0"]], [1.0])
         assert s.getReal([vr["tau0"]])[0] == 1.0

@@ -300,7 +300,7 @@ def test_c_host_gets_the_parameter_error_through_its_logger(c_host, plant_unzipp
 
 def test_c_host_needs_libpython_in_the_global_scope(c_host, plant_unzipped, fmu_dir):
     """Without libpython preloaded the FMU library does not even load (its Python symbols are
-    left to the host process): a clean dlopen error, which README, Running the FMUs in other hosts quotes. With
+    left to the host process): a clean dlopen error, which docs/hosts.md quotes. With
     FMI_HOST_LIBPYTHON (the host dlopens it RTLD_GLOBAL itself) instead of LD_PRELOAD it runs."""
     md = read_model_description(str(fmu_dir / "SpaceRobotPlant.fmu"))
     res = run_c_host(c_host, plant_unzipped, md, env=host_environment(preload=False), n_steps=2)

@@ -332,7 +332,7 @@ def test_invalid_parameters_are_refused_naming_the_parameter(fmu_dir):
     start values; NaN only for the outputs that need the model, the plant's energy and angular
     momentum, and a non-finite `x_start` is the output x's own value); fmi2ExitInitializationMode logs one error line naming the FMU
     parameter and its value and returns OK (pythonfmu could only say Fatal, which libcosim
-    cannot survive: see README, Robustness); the outputs stay finite; every doStep returns
+    cannot survive: see docs/robustness.md); the outputs stay finite; every doStep returns
     Discard with the same reason; terminate and free work and no slave object leaks."""
     results = _run_child(fmu_dir, "parameter", [list(c[:3]) for c in INVALID])
     for (model, param, value, text), r in zip(INVALID, results):

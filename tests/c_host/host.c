@@ -1,5 +1,5 @@
 /* A minimal FMI 2.0 co-simulation host in C (no Python in it): proves that our pythonfmu
- * FMUs run in a host process that is not Python (docs/external_hosts.md).
+ * FMUs run in a host process that is not Python (docs/hosts.md).
  *
  *   host FMU_DIR MODEL_ID GUID N_STEPS STEP PARAMS INPUTS OUTPUTS
  *
