@@ -139,12 +139,8 @@ class SlowControllerParameters:
     @classmethod
     def from_fmu_parameters(cls, fields: dict, modes) -> "SlowControllerParameters":
         """From `slow_table(modes).fields(values)`."""
-        fields = dict(fields)
-        try:
-            plant = PlantParameters.from_fmu_parameters(fields.pop("plant"), modes)
-        except ParameterError as exc:
-            raise exc.within("plant") from None
-        return cls(plant=plant, **fields)
+        plant, rest = PlantParameters.nested_in(fields, modes)
+        return cls(plant=plant, **rest)
 
 
 # The plant fields the slow controller's nominal model (the rigid M_ss, h_ss) depends on.

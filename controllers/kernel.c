@@ -15,6 +15,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "../plant/linalg.h"
+
 #if defined(_WIN32)
 #define SR_EXPORT __declspec(dllexport)
 #else
@@ -278,33 +280,8 @@ SR_EXPORT int sr_fast_output(const sr_fast *C, const double *u, double *tau_f)
             L[i * n1 + j] = y[i * n1 + j];
         ys[i] = c[i] - tau_c[i];
     }
-    for (j = 0; j < n1; j++) {
-        double s = L[j * n1 + j];
-        for (k = 0; k < j; k++)
-            s -= L[j * n1 + k] * L[j * n1 + k];
-        if (!(s > 0.0))
-            return 1;
-        s = sqrt(s);
-        L[j * n1 + j] = s;
-        for (i = j + 1; i < n1; i++) {
-            double t = L[i * n1 + j];
-            for (k = 0; k < j; k++)
-                t -= L[i * n1 + k] * L[j * n1 + k];
-            L[i * n1 + j] = t / s;
-        }
-    }
-    for (i = 0; i < n1; i++) {
-        double t = ys[i];
-        for (k = 0; k < i; k++)
-            t -= L[i * n1 + k] * ys[k];
-        ys[i] = t / L[i * n1 + i];
-    }
-    for (i = n1 - 1; i >= 0; i--) {
-        double t = ys[i];
-        for (k = i + 1; k < n1; k++)
-            t -= L[k * n1 + i] * ys[k];
-        ys[i] = t / L[i * n1 + i];
-    }
+    if (sr_cholesky_solve(n1, L, ys) != 0)
+        return 1;
     for (i = 0; i < nd; i++) {
         double s = 0.0, zbar;
         for (j = 0; j < n1; j++)

@@ -160,12 +160,8 @@ class FastControllerParameters:
     @classmethod
     def from_fmu_parameters(cls, fields: dict, modes) -> "FastControllerParameters":
         """From `fast_table(modes).fields(values)`."""
-        fields = dict(fields)
-        try:
-            plant = PlantParameters.from_fmu_parameters(fields.pop("plant"), modes)
-        except ParameterError as exc:
-            raise exc.within("plant") from None
-        return cls(plant=plant, **fields)
+        plant, rest = PlantParameters.nested_in(fields, modes)
+        return cls(plant=plant, **rest)
 
 
 def fast_table(modes) -> ParameterTable:

@@ -145,6 +145,17 @@ class SpaceRobotSlave(Fmi2Slave):
         """The models' keyword arguments from the current values (ParameterTable.fields)."""
         return self._table.fields(self.parameter_values())
 
+    def compiled_library(self, library):
+        """The compiled kernel library when the FMU's `compiled_kernels` is true and `library()`
+        (plant/native.py) finds one for this platform; None, with a warning saying why when it
+        was asked for, otherwise (the numpy path)."""
+        if not getattr(self, "compiled_kernels", False):
+            return None
+        lib, why = library()
+        if lib is None:
+            self.log(f"{self.instance_name}: {why}", Fmi2Status.warning)
+        return lib
+
     def _set_parameter(self, name, value):
         setattr(self, name, value)
         self._preview_valid = False     # initial unknowns follow the parameters

@@ -116,7 +116,7 @@ def rewrite_imports(source: str, package: str, origin: str = "") -> str:
 
 
 def _copy_package(src: Path, dst: Path, package: str):
-    for path in sorted(src.rglob("*.py")) + sorted(src.rglob("*.c")):    # the C sources for the record
+    for path in sorted(src.rglob("*.py")) + sorted(src.rglob("*.c")) + sorted(src.rglob("*.h")):  # C: for the record
         if "__pycache__" in path.parts:
             continue
         target = dst / path.relative_to(src)

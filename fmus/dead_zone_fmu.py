@@ -49,15 +49,10 @@ class DeadZoneActuator(SpaceRobotSlave):
 
     def _build(self):
         fields = self.parameter_fields()
-        compiled_kernels = fields.pop("compiled_kernels")
+        fields.pop("compiled_kernels")
         self.params = DeadZoneParameters.from_fmu_parameters(fields, self.N_Q - 1)
-        self._kernel = None
-        if compiled_kernels:
-            lib, why = compiled.library()
-            if lib is None:
-                self.log(f"{self.instance_name}: {why}", Fmi2Status.warning)
-            else:
-                self._kernel = compiled.CompiledDeadZone(self.params, lib).bind(self.u, self.out)
+        lib = self.compiled_library(compiled.library)
+        self._kernel = None if lib is None else compiled.CompiledDeadZone(self.params, lib).bind(self.u, self.out)
 
     def _reset_state(self):
         n1 = self.N_Q

@@ -55,16 +55,13 @@ class FastController(SpaceRobotSlave):
 
     def _build(self):
         fields = self.parameter_fields()
-        compiled_kernels = fields.pop("compiled_kernels")
+        fields.pop("compiled_kernels")
         self.controller = FastControllerModel(FastControllerParameters.from_fmu_parameters(fields, self.MODES))
+        lib = self.compiled_library(compiled.library)
         self._kernel = None
-        if compiled_kernels:
-            lib, why = compiled.library()
-            if lib is None:
-                self.log(f"{self.instance_name}: {why}", Fmi2Status.warning)
-            else:
-                self._compiled = compiled.CompiledFastController(self.controller, lib)
-                self._kernel = self._compiled.bind(self.u, self.out)
+        if lib is not None:
+            self._compiled = compiled.CompiledFastController(self.controller, lib)
+            self._kernel = self._compiled.bind(self.u, self.out)
 
     def _after_restore(self):
         self.controller.restore_gain_state(self._gain_state)     # the scheduled gain too

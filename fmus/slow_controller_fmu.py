@@ -13,7 +13,6 @@ carries one (`compiled_kernels`), else in numpy.
 from __future__ import annotations
 
 import numpy as np
-from pythonfmu.enums import Fmi2Status
 
 from controllers import compiled
 from controllers.dsc import SlowController as SlowControllerModel, SlowControllerParameters, slow_table
@@ -49,21 +48,16 @@ class SlowController(SpaceRobotSlave):
 
     def _build(self):
         fields = self.parameter_fields()
-        compiled_kernels = fields.pop("compiled_kernels")
+        fields.pop("compiled_kernels")
         self.params = SlowControllerParameters.from_fmu_parameters(fields, self.MODES)
         self.controller = SlowControllerModel(self.params)
         n = self.controller.n_state
         if self.x.shape != (n,):
             self.x = np.zeros(n)
             self._scratch = np.zeros(n)
-        self._kernel = None
-        if compiled_kernels:
-            lib, why = compiled.library()
-            if lib is None:
-                self.log(f"{self.instance_name}: {why}", Fmi2Status.warning)
-            else:
-                self._kernel = compiled.CompiledSlowController(self.controller, lib).bind(
-                    self.x, self.u, self.out, self._scratch)
+        lib = self.compiled_library(compiled.library)
+        self._kernel = None if lib is None else compiled.CompiledSlowController(self.controller, lib).bind(
+            self.x, self.u, self.out, self._scratch)
 
     def _reset_state(self):
         self.x[:] = 0.0

@@ -22,6 +22,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "linalg.h"
+
 #if defined(_WIN32)
 #define SR_EXPORT __declspec(dllexport)
 #else
@@ -159,41 +161,6 @@ static void mass_and_velocity_terms(const sr_plant *P, const double *x, const do
     }
 }
 
-/* Solves A y = b in place for SPD A (N*N row-major, destroyed; the lower triangle is used).
- * Returns 0, or k + 1 if the k-th pivot is not positive (or not a number). */
-static int cholesky_solve(int N, double *A, double *b)
-{
-    int i, j, k;
-    for (j = 0; j < N; j++) {
-        double s = A[j * N + j];
-        for (k = 0; k < j; k++)
-            s -= A[j * N + k] * A[j * N + k];
-        if (!(s > 0.0))
-            return j + 1;
-        s = sqrt(s);
-        A[j * N + j] = s;
-        for (i = j + 1; i < N; i++) {
-            double t = A[i * N + j];
-            for (k = 0; k < j; k++)
-                t -= A[i * N + k] * A[j * N + k];
-            A[i * N + j] = t / s;
-        }
-    }
-    for (i = 0; i < N; i++) {
-        double t = b[i];
-        for (k = 0; k < i; k++)
-            t -= A[i * N + k] * b[k];
-        b[i] = t / A[i * N + i];
-    }
-    for (i = N - 1; i >= 0; i--) {
-        double t = b[i];
-        for (k = i + 1; k < N; k++)
-            t -= A[k * N + i] * b[k];
-        b[i] = t / A[i * N + i];
-    }
-    return 0;
-}
-
 static double *scratch(const sr_plant *P)
 {
     /* after the buffers of mass_and_velocity_terms */
@@ -220,7 +187,7 @@ static int accelerations(const sr_plant *P, const double *x, const double *v, co
     }
     for (i = 0; i < P->n1; i++)
         acc[i] += tau[i];
-    return cholesky_solve(N, M, acc);
+    return sr_cholesky_solve(N, M, acc);
 }
 
 /* x'' of Eq. 8 for torques tau; 0, or the failing Cholesky pivot + 1. */

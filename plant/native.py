@@ -103,8 +103,21 @@ def cache_dir() -> Path:
     return Path(base) / "spacerobot-fmi"
 
 
+def local_includes(source: Path) -> list:
+    """The files a kernel source includes with #include "...", relative to it (one level:
+    our headers include no headers of ours)."""
+    found = []
+    for line in Path(source).read_text().splitlines():
+        line = line.strip()
+        if line.startswith("#include") and '"' in line:
+            found.append((Path(source).parent / line.split('"')[1]).resolve())
+    return found
+
+
 def _source_key(source: Path, cc: str) -> str:
     h = hashlib.sha256(Path(source).read_bytes())
+    for header in local_includes(source):        # a changed header must recompile
+        h.update(header.read_bytes())
     h.update(" ".join(CFLAGS + LIBS).encode())
     h.update(compiler_version(cc).encode())
     h.update(platform_tag().encode())

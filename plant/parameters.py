@@ -103,6 +103,17 @@ class PlantParameters:
         """The plant from `plant_table(modes).fields(values)` (or its "plant" part)."""
         return cls(modes=tuple(modes), **fields)
 
+    @classmethod
+    def nested_in(cls, fields: dict, modes) -> tuple:
+        """(the PlantParameters of `fields["plant"]`, the other fields): for a controller whose
+        parameter table carries the plant's parameters under "plant." (its errors then name
+        plant.<field>, which the table maps to the FMU parameter)."""
+        rest = dict(fields)
+        try:
+            return cls.from_fmu_parameters(rest.pop("plant"), modes), rest
+        except ParameterError as exc:
+            raise exc.within("plant") from None
+
     @property
     def n_links(self) -> int:
         return len(self.lengths)
