@@ -15,13 +15,8 @@
 #include <math.h>
 #include <string.h>
 
-#include "../plant/linalg.h"
+#include "../plant/kernel_common.h"
 
-#if defined(_WIN32)
-#define SR_EXPORT __declspec(dllexport)
-#else
-#define SR_EXPORT __attribute__((visibility("default")))
-#endif
 
 /* ------------------------------------------------------------------ slow controller */
 typedef struct {

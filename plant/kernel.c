@@ -22,13 +22,8 @@
 #include <math.h>
 #include <string.h>
 
-#include "linalg.h"
+#include "kernel_common.h"
 
-#if defined(_WIN32)
-#define SR_EXPORT __declspec(dllexport)
-#else
-#define SR_EXPORT __attribute__((visibility("default")))
-#endif
 
 typedef struct {
     int N;                   /* coordinates */

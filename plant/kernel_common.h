@@ -1,9 +1,15 @@
-/* Dense linear algebra shared by the compiled kernels (plant/kernel.c, controllers/kernel.c).
- * Plain C99; included, so each kernel's library stays self-contained. */
-#ifndef SR_LINALG_H
-#define SR_LINALG_H
+/* What the compiled kernels (plant/kernel.c, controllers/kernel.c) share: the export macro and
+ * a Cholesky solve. Plain C99; included, so each kernel's library stays self-contained. */
+#ifndef SR_KERNEL_COMMON_H
+#define SR_KERNEL_COMMON_H
 
 #include <math.h>
+
+#if defined(_WIN32)
+#define SR_EXPORT __declspec(dllexport)
+#else
+#define SR_EXPORT __attribute__((visibility("default")))
+#endif
 
 /* Solves A y = b in place for SPD A (N*N row-major, destroyed; the lower triangle is used).
  * Returns 0, or k + 1 if the k-th pivot is not positive (or not a number). */
