@@ -66,8 +66,8 @@ def reraise_from_entry(slave, exc: BaseException) -> None:
         give_handler_references(slave)
         try:
             exc._handler_references_given = True
-        except Exception:       # an exception type without __dict__: nothing nests it
-            pass
+        except AttributeError:  # an exception type without __dict__ (built in C): never nested by us
+            return
 
 
 def fmi_entry(method):

@@ -146,7 +146,8 @@ def loop_figures(parameters: Optional[Dict[str, Dict[str, object]]] = None) -> d
     would need, the approximator's integral gain beta1 |O|^2 at the target and the largest
     |s1| of an equilibrium inside the band b / (1 + c1 c2 + c1 beta1 |O|^2 / lambda1), the base's
     W-oscillator omega = sqrt(beta1 |O|^2 / M00) and decay c2 / (2 M00), M00 the nominal base
-    inertia M_ss[0, 0] at q_d."""
+    inertia M_ss[0, 0] at q_d; and `slope`, d tau_f / d tau_c per channel at rest: how much of
+    the slow command the fast controller adds (+) or removes (-) through z_bar (Eq. 14)."""
     from .loop import components
     params = {k: {n: v for n, v in d.items() if n != "compiled_kernels"}
               for k, d in (parameters or {}).items() if k in ("reference", "plant", "slow_controller",
@@ -158,7 +159,12 @@ def loop_figures(parameters: Optional[Dict[str, Dict[str, object]]] = None) -> d
     gain = p.beta1 * float(O @ O)
     M00 = float(c.slow.rigid.M_ss(qd)[0, 0])
     b = float(c.dead_zone.b_r[0])
-    return {"b": b, "c1": p.c1, "c2": p.c2, "stuck": b / (1 + p.c1 * p.c2), "band_for_paper_joint2": 0.1 * (1 + p.c1 * p.c2),
+    # d tau_f / d tau_c per channel at rest (q = q_d, no deflection): the z_bar term of Eq. 14
+    lay = c.layout
+    zero = np.zeros(lay.n - lay.n_q)
+    rest = lambda tau_c: c.fast.output(qd, np.zeros(lay.n_q), zero, zero, tau_c)
+    slope = [float((rest(e) - rest(0 * e))[i]) for i, e in enumerate(np.eye(lay.n_q))]
+    return {"slope": slope,"b": b, "c1": p.c1, "c2": p.c2, "stuck": b / (1 + p.c1 * p.c2), "band_for_paper_joint2": 0.1 * (1 + p.c1 * p.c2),
             "equilibrium": b / (1 + p.c1 * p.c2 + p.c1 * gain / p.lambda1),
             "beta1": p.beta1, "O2": float(O @ O), "gain": gain, "M00": M00, "omega": math.sqrt(gain / M00),
             "decay": p.c2 / (2 * M00)}
@@ -220,6 +226,14 @@ def _explanations(m: Dict[str, dict], meta: dict) -> list:
             "high-gain LQR drive the deflections to the quasi-static values tau_c would produce, which it can only "
             "do by supplying the torque the dead zone removed: z_bar carries a copy of tau_c around the dead zone. "
             "DSC-woAFA then converges (errors equal to the no-dead-zone case), unlike the paper's Fig. 8.")
+    sl = f["slope"]
+    lines.append(
+        f"- **The fast controller and the slow command**: at rest its z_bar term (Eq. 14 with tau_c) makes tau_f "
+        f"a linear function of tau_c, d tau_f / d tau_c = {sl[0]:+.2f}, {sl[1]:+.2f}, {sl[2]:+.2f} (base, joint 1, "
+        "joint 2) for this run's design: a negative value removes part of the slow command, and a joint then needs "
+        "more command to leave the dead band. (Designed on the hub-free plant, the practical scenario's discrete "
+        "LQR at 1 ms had -0.70 on joint 2, and its DSC-woAFA joints stopped at 6.3e-2 and 7.0e-2 rad; "
+        "docs/fidelity.md.)")
     lines.append(
         "- **Peak vibrations** (amplitude and time) come from the initial transient, which depends on the "
         "reference (here the set-point q_d from t = 0, controllers/chosen_values.py) and the dead zone, neither "
