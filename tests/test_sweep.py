@@ -1,0 +1,514 @@
+"""`spacerobot sweep` (orchestrator/sweep.py): the spec and its errors, the design, the cache
+keys, the metrics against the report's and the models', and the engine on Dask: a local
+cluster of 2 worker processes, a crashing worker, Ctrl-C, and a real `dask scheduler` with two
+`dask worker` processes giving the same rows as the local cluster.
+
+Short runs throughout (0.05-3 s of simulated time, tiny designs); the shipped studies run in
+their quick variants."""
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from orchestrator import sweep
+from orchestrator.sweep import SweepSpecError, design, load_spec, make_task, parse_spec, run_sweep
+
+PY = sys.executable
+DASK = Path(sys.executable).parent / "dask"
+
+
+def spec_of(**raw):
+    return parse_spec(raw)
+
+
+@pytest.fixture(scope="module")
+def hooks(tmp_path_factory):
+    """The test-only crash hook, enabled for this module's processes (set before the cluster
+    starts, so that its workers inherit it)."""
+    folder = tmp_path_factory.mktemp("hooks")
+    old = os.environ.get(sweep.TEST_HOOK_ENV)
+    os.environ[sweep.TEST_HOOK_ENV] = str(folder)
+    yield folder
+    if old is None:
+        del os.environ[sweep.TEST_HOOK_ENV]
+    else:
+        os.environ[sweep.TEST_HOOK_ENV] = old
+
+
+@pytest.fixture(scope="module")
+def client(hooks):
+    """One local cluster (2 single-threaded worker processes) for the module's sweeps."""
+    with sweep.connect(workers=2) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def build_dir(ssp_dir, tmp_path_factory):
+    """A build folder as `spacerobot build` lays it out (ssp/<scenario>.ssp), holding the
+    session's packed SSPs."""
+    d = tmp_path_factory.mktemp("build")
+    (d / "ssp").symlink_to(ssp_dir, target_is_directory=True)
+    return d
+
+
+def on_worker(client, fn, *args):
+    """fn(*args) on a worker process: one BLAS thread there (the nanny sets it), where this
+    process's default of one per core made the plant's small products 10-20 times slower on
+    this 2-core machine under load."""
+    return client.submit(fn, *args, pure=False).result()
+
+
+def report_metrics_of(ssp_dir, overrides, stop_time):
+    """orchestrator/report.py `metrics` of one practical_wAFA co-simulation (1 ms)."""
+    from orchestrator import scenarios
+    from orchestrator.master import CoSimulation
+    from orchestrator.report import metrics
+    spec = scenarios.load("practical_wAFA", ssp_dir).override(overrides)
+    return metrics(CoSimulation(spec, 1e-3, stop_time, record=sweep.RECORD, quiet=True).run())
+
+
+def monolithic_of(name, overrides, t_end):
+    """(max |e| over the run, max |xi2_1|) of one monolithic run, as MonolithicResult computes them."""
+    from orchestrator.monolithic import MonolithicConfig, simulate
+    r = simulate(MonolithicConfig.from_scenario(name, overrides, t_end=t_end, output_interval=1e-3))
+    return list(r.max_abs_error(0.0, t_end)), float(np.max(np.abs(r.delta[:, 2])))
+
+
+def rows(table):
+    """The table without the wall times (the only column that differs between runs)."""
+    return table.drop(columns=["wall_s"]).reset_index(drop=True)
+
+
+# ------------------------------------------------------------------------------ the spec
+BAD_SPECS = [
+    (dict(scenario="paper_wAFA", stoptime=2), "unknown key 'stoptime' (did you mean 'stop_time'?)"),
+    (dict(scenario="paper_wAFA", kind="mono"), "kind = 'mono': must be one of"),
+    (dict(scenario="papr_wAFA"), "scenario = 'papr_wAFA': not a shipped scenario"),
+    (dict(scenario="missing.ssp"), "SSP file missing.ssp not found"),
+    (dict(scenario="x.ssp", kind="monolithic"), "the monolithic kind runs the pure models of a shipped scenario"),
+    (dict(scenario="paper_wAFA", grid={"actuatr.b_r1": [1.0]}), "[grid] 'actuatr.b_r1': no instance 'actuatr'"),
+    (dict(scenario="paper_wAFA", grid={"actuator.b_r9": [1.0]}), "actuator has no parameter 'b_r9'"),
+    (dict(scenario="paper_wAFA", grid={"b_r1": [1.0]}), "expected instance.variable"),
+    (dict(scenario="paper_wAFA", grid={"actuator.b_r1": ["a"]}), "'actuator.b_r1' = 'a': must be a finite number"),
+    (dict(scenario="paper_wAFA", grid={"actuator.b_r1": []}), "must be a non-empty list"),
+    (dict(scenario="paper_wAFA", grid={"actuator.b_r1": 3.0}), "must be a non-empty list"),
+    (dict(scenario="paper_wAFA", grid={"slow_controller.use_approximator": [1]}), "must be true or false"),
+    (dict(scenario="paper_wAFA", grid={"slow_controller.n_rules": [2.5]}), "must be an integer"),
+    (dict(scenario="paper_wAFA", grid={"algorithm": ["euler"]}), "must be one of gauss-seidel, jacobi"),
+    (dict(scenario="paper_wAFA", stop_time=1.0, grid={"step": [3e-4]}), "does not divide stop_time 1"),
+    (dict(scenario="paper_wAFA", stop_time=1.0, step=3e-4), "does not divide stop_time 1"),
+    (dict(scenario="paper_wAFA", kind="monolithic", grid={"step": [1e-3]}),
+     "a monolithic run has no communication step"),
+    (dict(scenario="paper_wAFA", kind="monolithic", step=1e-3), "step: not used by the monolithic kind"),
+    (dict(scenario="paper_wAFA", kind="stable-step", stop_time=2.0), "stop_time: not used by the stable-step kind"),
+    (dict(scenario="paper_wAFA", window=[18, 25]),
+     "window = [18, 25]: must be [t0, t1] with 0 <= t0 < t1 <= stop_time"),
+    (dict(scenario="paper_wAFA", random={"samples": 3, "seed": 1, "actuator.b_r1": {"uniformm": [1, 2]}}),
+     "must be one distribution"),
+    (dict(scenario="paper_wAFA", random={"samples": 3, "seed": 1, "actuator.b_r1": {"uniform": [2, 1]}}),
+     "uniform [a, b] needs a < b"),
+    (dict(scenario="paper_wAFA", random={"samples": 3, "seed": 1, "actuator.b_r1": {"normal": [1, 0]}}),
+     "sigma > 0"),
+    (dict(scenario="paper_wAFA", random={"samples": 3, "seed": 1, "actuator.b_r1": {"loguniform": [0, 1]}}),
+     "0 < a < b"),
+    (dict(scenario="paper_wAFA", random={"samples": 3, "seed": 1, "reference.profile": {"uniform": [0, 1]}}),
+     "integer parameter: draw it with { choice = [...] }"),
+    (dict(scenario="paper_wAFA", random={"samples": 3, "actuator.b_r1": {"uniform": [1, 2]}}), "seed = None: required"),
+    (dict(scenario="paper_wAFA", random={"samples": 0, "seed": 1, "actuator.b_r1": {"uniform": [1, 2]}}),
+     "samples = 0: required, an integer >= 1"),
+    (dict(scenario="paper_wAFA", grid={"actuator.b_r1": [1.0]}, random={"samples": 2, "seed": 1,
+                                                                          "actuator.b_r1": {"uniform": [1, 2]}}),
+     "'actuator.b_r1' is in both [grid] and [random]"),
+    (dict(scenario="paper_wAFA", grid={"_test.crash": ["always"]}), "no instance '_test'"),
+    (dict(scenario="paper_wAFA", grid={"actuator.b_r1": [1.0]}, follow={"actuator.b_r2": "actuator.b_r3"}),
+     "[follow] 'actuator.b_r2' = 'actuator.b_r3': not a key of [grid], [random] or [[points]]"),
+    (dict(scenario="paper_wAFA", points=[{"actuator.b_r1": 1.0}, {"actuator.b_r2": 1.0}]),
+     "every point must set the same keys"),
+    (dict(scenario="paper_wAFA", set={"plant.l1": "long"}), "[set] 'plant.l1' = 'long': must be a finite number"),
+]
+
+
+@pytest.mark.parametrize("raw, message", BAD_SPECS, ids=[m for _, m in BAD_SPECS])
+def test_bad_spec_is_one_clear_error(raw, message, monkeypatch):
+    monkeypatch.delenv(sweep.TEST_HOOK_ENV, raising=False)     # the hook key must be unknown here
+    with pytest.raises(SweepSpecError) as info:
+        parse_spec(raw)
+    assert message in str(info.value)
+
+
+def test_cli_reports_a_bad_spec_in_one_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('scenario = "paper_wAFA"\n[grid]\n"actuator.b_r9" = [1.0]\n')
+    r = subprocess.run([PY, "-m", "orchestrator.cli", "sweep", str(path)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 1
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"error: {path}: [grid] 'actuator.b_r9': actuator has no parameter 'b_r9' "
+                           f"(did you mean "), last
+    assert "'b_r1'" in last
+    path.write_text("scenario = [")
+    r = subprocess.run([PY, "-m", "orchestrator.cli", "sweep", str(path)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 1 and "not valid TOML" in r.stderr
+
+
+def test_dotted_and_quoted_keys_are_the_same_key(tmp_path):
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text('scenario = "paper_wAFA"\nkind = "monolithic"\n[grid]\nactuator.b_r1 = [3, 5]\n'
+                 '[random]\nsamples = 2\nseed = 1\nslow_controller.eta2 = { loguniform = [1e-3, 0.1] }\n')
+    b.write_text('scenario = "paper_wAFA"\nkind = "monolithic"\n[grid]\n"actuator.b_r1" = [3, 5]\n'
+                 '[random]\nsamples = 2\nseed = 1\n"slow_controller.eta2" = { loguniform = [1e-3, 0.1] }\n')
+    pa, pb = design(load_spec(a)), design(load_spec(b))
+    assert [p.values for p in pa] == [p.values for p in pb]
+    assert list(pa[0].values) == ["actuator.b_r1", "slow_controller.eta2"]
+
+
+def test_defaults_follow_the_scenario():
+    s = spec_of(scenario="practical_woAFA")
+    assert (s.kind, s.stop_time, s.step, s.algorithm, s.window) == ("cosimulation", 20.0, 1e-3, "gauss-seidel",
+                                                                      (18.0, 20.0))
+    s = spec_of(scenario="paper_wAFA", kind="monolithic", stop_time=5.0)
+    assert (s.step, s.algorithm, s.window, s.output_interval) == (None, None, (3.0, 5.0), 1e-3)
+    s = spec_of(scenario="paper_wAFA", kind="stable-step")
+    assert (s.stop_time, s.window, s.algorithm) == (None, None, "gauss-seidel")
+
+
+# ------------------------------------------------------------------------------ the design
+def test_design_is_the_product_in_a_fixed_order_and_followers_copy():
+    s = spec_of(scenario="paper_wAFA", points=[{"actuator.m_r1": 1.0}, {"actuator.m_r1": 2.0}],
+                grid={"plant.hub_inertia1": [0.0, 0.1], "algorithm": ["gauss-seidel", "jacobi"]},
+                follow={"plant.hub_inertia2": "plant.hub_inertia1"})
+    pts = design(s)
+    assert len(pts) == 8
+    assert [tuple(p.values.values()) for p in pts[:3]] == [(1.0, 0.0, "gauss-seidel", 0.0), (1.0, 0.0, "jacobi", 0.0),
+                                                           (1.0, 0.1, "gauss-seidel", 0.1)]
+    assert s.columns == ["actuator.m_r1", "plant.hub_inertia1", "algorithm", "plant.hub_inertia2"]
+
+
+def test_random_design_is_reproducible_and_keys_draw_independently():
+    dists = {"actuator.b_r1": {"uniform": [1.0, 9.0]}, "slow_controller.eta2": {"loguniform": [1e-3, 0.1]},
+             "reference.profile": {"choice": [0, 1]}}
+    draw = lambda seed, keys: design(spec_of(scenario="paper_wAFA", grid={"slow_controller.use_approximator":
+                                                                           [True, False]},
+                                             random={"samples": 50, "seed": seed, **{k: dists[k] for k in keys}}))
+    a, b = draw(1, list(dists)), draw(1, list(dists))
+    assert [p.values for p in a] == [p.values for p in b]
+    assert [p.values for p in draw(2, list(dists))] != [p.values for p in a]
+    # a sample's grid variants are adjacent and share the draws (paired comparisons)
+    assert a[0].sample == a[1].sample == 0 and a[0].values["actuator.b_r1"] == a[1].values["actuator.b_r1"]
+    # dropping a key leaves the others' draws as they were
+    c = draw(1, ["actuator.b_r1"])
+    assert [p.values["actuator.b_r1"] for p in c] == [p.values["actuator.b_r1"] for p in a]
+    b_r1 = np.array([p.values["actuator.b_r1"] for p in a[::2]])
+    eta2 = np.array([p.values["slow_controller.eta2"] for p in a[::2]])
+    assert 1.0 <= b_r1.min() and b_r1.max() <= 9.0 and 1e-3 <= eta2.min() and eta2.max() <= 0.1
+    assert {p.values["reference.profile"] for p in a} == {0, 1}
+
+
+def test_cache_key_is_the_point_and_the_versions():
+    s = spec_of(scenario="paper_wAFA", kind="monolithic", stop_time=2.0, grid={"actuator.b_r1": [5, 5.0, 6.0]})
+    p = design(s)
+    k = [make_task(s, x, "code-a", None, None)["key"] for x in p]
+    assert k[0] == k[1] != k[2]                     # 5 and 5.0 are the same override
+    assert make_task(s, p[0], "code-b", None, None)["key"] != k[0]
+    assert make_task(s, p[0], "code-a", "fmu-b", None)["key"] != k[0]
+    t = make_task(s, p[2], "code-a", None, None)
+    assert t["overrides"] == ["actuator.b_r1=6.0"] and t["stop_time"] == 2.0 and t["window"] == [0.0, 2.0]
+    b = spec_of(scenario="paper_wAFA", grid={"slow_controller.use_approximator": [False]})
+    assert make_task(b, design(b)[0], "c", None, None)["overrides"] == ["slow_controller.use_approximator=false"]
+
+
+def test_ssp_version_ignores_the_build_stamp_and_sees_the_content():
+    import io
+    import zipfile
+
+    def ssp(md: str, code: str) -> bytes:
+        fmu = io.BytesIO()
+        with zipfile.ZipFile(fmu, "w") as z:
+            z.writestr("modelDescription.xml", md)
+            z.writestr("resources/model.py", code)
+        out = io.BytesIO()
+        with zipfile.ZipFile(out, "w") as z:
+            z.writestr("SystemStructure.ssd", "<ssd/>")
+            z.writestr("resources/A.fmu", fmu.getvalue())
+        return out.getvalue()
+    md = '<fmiModelDescription modelName="A" guid="{g}" generationDateAndTime="{d}"/>'
+    v = sweep.ssp_version(ssp(md.format(g="1", d="2026-01-01"), "x = 1"))
+    assert sweep.ssp_version(ssp(md.format(g="2", d="2026-02-02"), "x = 1")) == v
+    assert sweep.ssp_version(ssp(md.format(g="1", d="2026-01-01"), "x = 2")) != v
+
+
+def test_code_version_covers_the_evaluation_section_only_of_this_module():
+    text = Path(sweep.__file__).read_text()
+    section = sweep._EVALUATION.search(text).group(0)
+    assert "def evaluate(" in section and "def trajectory_metrics(" in section and "def write_summary(" not in section
+
+
+# ------------------------------------------------------------------------------ the metrics
+def test_cosimulation_metrics_are_the_reports(client, build_dir):
+    """One point equals orchestrator/report.py `metrics` of the same co-simulation (report's
+    window for a 2 s run: its last 2 s = [0, 2] s): the same numbers to the last bit, since both
+    read the same deterministic run."""
+    s = spec_of(scenario="practical_wAFA", stop_time=2.0, set={"actuator.b_r1": 4.0})
+    ssp = (build_dir / "ssp" / "practical_wAFA.ssp").read_bytes()
+    task = make_task(s, design(s)[0], sweep.code_version(), sweep.ssp_version(ssp), "f" * 64)
+    row = on_worker(client, sweep.evaluate, task, ssp)
+    assert row["status"] == "ok" and row["diverged"] is False
+    m = on_worker(client, report_metrics_of, build_dir / "ssp", ["actuator.b_r1=4.0"], 2.0)
+    for i, c in enumerate(("q0", "q1", "q2")):
+        assert row[f"e_max_{c}"] == m["e_max"][i] and row[f"e_rms_{c}"] == m["e_rms"][i]
+        assert row[f"tau_max{i}"] == m["torque"]["tau"]["peak"][i]
+    for n in ("xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi"):
+        assert row[f"peak_{n}"] == m["flex"][n]["peak"]
+    # work-energy balance with the held torques: the plant's RK4 error only, 1e-6 J being its
+    # bound over 20 s (README, plant/integrator.py)
+    assert row["energy_residual"] < 1e-6
+    assert row["t_end"] == 2.0
+
+
+def test_monolithic_metrics_are_the_models(client):
+    """The monolithic kind equals MonolithicResult's own max |e| over the window exactly, and its
+    energy balance closes to the study's ~6e-6 J level (docs/chosen_values.md: every 20 s run;
+    1e-5 J allows for the shorter run's different solver steps)."""
+    s = spec_of(scenario="paper_woAFA", kind="monolithic", stop_time=1.0, set={"actuator.b_r2": 3.0})
+    row = on_worker(client, sweep.evaluate, make_task(s, design(s)[0], sweep.code_version(), None, None))
+    assert row["status"] == "ok"
+    e, xi2_1 = on_worker(client, monolithic_of, "paper_woAFA", ["actuator.b_r2=3.0"], 1.0)
+    assert [row[f"e_max_q{i}"] for i in range(3)] == e
+    assert row["peak_xi2_1"] == xi2_1
+    assert row["energy_residual"] < 1e-5
+
+
+def test_a_point_failure_is_its_row():
+    s = spec_of(scenario="paper_wAFA", kind="monolithic", stop_time=0.1, set={"plant.l1": -1.0})
+    row = sweep.evaluate(make_task(s, design(s)[0], sweep.worker_code_version(), None, None))   # in this process
+    assert row["status"] == "failed" and "must be > 0" in row["error"] and math.isnan(row["e_max_q0"])
+    assert row["diverged"] is False and row["wall_s"] > 0
+
+
+# ------------------------------------------------------------------------------ the engine
+def test_local_cluster_sweep_cache_and_outputs(client, tmp_path):
+    """2 worker processes; then the same sweep again reuses every point; then a client with
+    another code version does not reuse them, and the workers refuse the points (they run other
+    code): engine failures, not cached."""
+    s = spec_of(scenario="paper_wAFA", kind="monolithic", stop_time=0.5,
+                grid={"slow_controller.use_approximator": [True, False], "actuator.b_r1": [3.0, 5.0, 8.0]})
+    out = tmp_path / "mono"
+    first = run_sweep(s, out, client=client, progress=False)
+    assert (first.total, first.computed, first.reused, first.failed) == (6, 6, 0, 0)
+    t = pd.read_parquet(out / "results.parquet")
+    assert list(t.columns[:3]) == ["slow_controller.use_approximator", "actuator.b_r1", "status"]
+    assert set(sweep.metric_columns("monolithic")) <= set(t.columns) and (t["status"] == "ok").all()
+    csv = pd.read_csv(out / "results.csv")
+    assert (csv["e_max_q1"] == t["e_max_q1"]).all()          # pandas writes floats round-trip exact
+    assert len(list((out / "points").glob("*.json"))) == 6
+    assert (out / "line_actuator_b_r1.png").is_file() and (out / "wafa_vs_woafa.png").is_file()
+    summary = (out / "summary.md").read_text()
+    assert "6 points: 6 ok, 0 failed" in summary and "DSC-wAFA against DSC-woAFA" in summary
+
+    again = run_sweep(s, out, client=client, progress=False)
+    assert (again.computed, again.reused) == (0, 6)
+    assert rows(again.table).equals(rows(first.table))
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sweep, "code_version", lambda: "0123456789abcdef")      # the client's only
+        other = run_sweep(s, out, client=client, progress=False, plots=False)
+    assert (other.computed, other.reused, other.failed, other.engine_failed) == (0, 0, 6, 6)
+    assert other.table["error"].str.startswith("engine: RuntimeError: this worker runs other project code").all()
+    assert len(list((out / "points").glob("*.json"))) == 6
+
+
+def test_failed_points_are_recorded_and_the_sweep_goes_on(client, build_dir, tmp_path):
+    """Co-simulations of the paper's loop: a refused parameter (b_l1 > 0) and a step beyond the
+    stable limit (1 ms; the plant FMU refuses the diverging step within 5 ms) are failed rows
+    with the FMU's message; the good point is ok."""
+    s = spec_of(scenario="paper_wAFA", stop_time=0.01, grid={"step": [5e-5, 1e-3], "actuator.b_l1": [-5.0, 0.5]})
+    r = run_sweep(s, tmp_path / "fail", client=client, build_dir=build_dir, build_fmus=False, progress=False)
+    t = r.table.set_index(["step", "actuator.b_l1"])
+    assert t.loc[(5e-5, -5.0), "status"] == "ok" and t.loc[(5e-5, -5.0), "t_end"] == pytest.approx(0.01)
+    refused = t.loc[(5e-5, 0.5)]
+    assert refused["status"] == "failed" and "b_l1=0.5: must be < 0" in refused["error"]
+    assert not refused["diverged"]
+    diverged = t.loc[(1e-3, -5.0)]
+    assert diverged["status"] == "failed" and diverged["diverged"]
+    assert "beyond the small-deflection bound" in diverged["error"]
+    assert diverged["t_end"] < 0.01 and diverged["peak_xi2_1"] > 0      # what ran before is kept
+    assert math.isnan(diverged["e_max_q1"])                              # the window was not reached
+
+
+def test_a_crashing_worker_is_replaced_and_its_point_retried_once(client, hooks, tmp_path):
+    """`_test.crash`: "always" kills its worker process twice (the nanny replaces it each time):
+    a failed row, not cached; "once" dies on the first attempt and succeeds on the retry."""
+    s = spec_of(scenario="paper_wAFA", kind="stable-step",
+                grid={"_test.crash": ["none", "always", "once"]}, set={"plant.hub_inertia1": 0.05})
+    out = tmp_path / "crash"
+    r = run_sweep(s, out, client=client, progress=False)
+    t = r.table.set_index("_test.crash")
+    assert t.loc["none", "status"] == "ok" and t.loc["once", "status"] == "ok"
+    assert t.loc["once", "stable_step"] == t.loc["none", "stable_step"] > 0
+    assert t.loc["always", "status"] == "failed"
+    assert "worker process died while running this point, also when retried" in t.loc["always", "error"]
+    assert r.engine_failed == 1
+    assert not (out / "points" / f"{t.loc['always', 'key']}.json").exists()
+    client.wait_for_workers(2, timeout=60)       # both replacements are up for the next test
+
+
+def test_progress_plain_lines_when_not_a_terminal():
+    import io
+    stream = io.StringIO()
+    p = sweep.Progress(total=40, reused=0, stream=stream)
+    for i in range(40):
+        p.update(failed=i % 10 == 0)
+    lines = stream.getvalue().splitlines()
+    assert 10 <= len(lines) <= 41 and "\r" not in stream.getvalue()
+    assert lines[-1].startswith("sweep: 40/40 done (4 failed, 0 reused)") and "points/min" in lines[-1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_a_running_cluster_gives_the_local_rows(client, build_dir, tmp_path):
+    """A `dask scheduler` and two `dask worker` processes (1 process, 1 thread each), started as
+    on a cluster, in a folder without our build: `spacerobot sweep --scheduler` gives the same
+    rows as the local cluster (co-simulations: the SSP travels with the tasks)."""
+    spec = tmp_path / "tiny.toml"
+    spec.write_text('scenario = "practical_wAFA"\nstop_time = 0.2\n'
+                    '[grid]\n"slow_controller.use_approximator" = [true, false]\n"actuator.b_r1" = [3.0, 6.0]\n')
+    local = run_sweep(load_spec(spec), tmp_path / "local", client=client, build_dir=build_dir, build_fmus=False,
+                      progress=False)
+    port = _free_port()
+    work = tmp_path / "cluster"
+    work.mkdir()
+    env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": str(sweep.ALLOWED_FAILURES)}
+    procs = []
+    try:
+        procs.append(subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                       "--no-dashboard"], cwd=work, env=env, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL))
+        for _ in range(2):
+            procs.append(subprocess.Popen([str(DASK), "worker", f"tcp://127.0.0.1:{port}", "--nworkers", "1",
+                                           "--nthreads", "1", "--no-dashboard"], cwd=work, env=env,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+        deadline = time.time() + 90
+        while True:
+            try:
+                with Client(f"tcp://127.0.0.1:{port}", timeout="5s") as c:
+                    c.wait_for_workers(2, timeout=max(1, deadline - time.time()))
+                break
+            except (OSError, TimeoutError):
+                if time.time() > deadline:
+                    raise
+                time.sleep(1)
+        r = subprocess.run([PY, "-m", "orchestrator.cli", "--build-dir", str(build_dir), "sweep", str(spec),
+                            "--no-build", "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(tmp_path / "remote")],
+                           capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert "2 worker processes, 2 threads; a point whose worker dies is retried 1 time(s)" in r.stderr
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    remote = pd.read_parquet(tmp_path / "remote" / "results.parquet")
+    assert (remote["status"] == "ok").all()
+    pd.testing.assert_frame_equal(rows(remote), rows(local.table))
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_the_finished_points(tmp_path):
+    """Ctrl-C (SIGINT to the command's whole process group, workers included, as a terminal
+    sends it): exit status 130, no process left, the tables hold the finished points and mark
+    the rest "not run"; the same command then runs only the rest."""
+    spec = tmp_path / "slow.toml"
+    spec.write_text('scenario = "paper_woAFA"\nkind = "monolithic"\nstop_time = 1.5\n'
+                    '[grid]\n"actuator.b_r1" = [2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]\n')
+    out = tmp_path / "out"
+    cmd = [PY, "-m", "orchestrator.cli", "sweep", str(spec), "--workers", "2", "--out", str(out)]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.time() + 120
+        while not (out / "points").is_dir() or not list((out / "points").glob("*.json")):
+            assert time.time() < deadline and p.poll() is None, p.communicate()
+            time.sleep(0.2)
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    assert err.strip().splitlines()[-1].startswith("interrupted: ") and "Traceback" not in err
+    assert "run the same command again to finish" in err
+    deadline = time.time() + 20          # worker processes and multiprocessing's resource tracker exit
+    while (left := subprocess.run(["ps", "-o", "pid=,args=", "-g", str(p.pid)], capture_output=True,
+                                  text=True).stdout.strip()) and time.time() < deadline:
+        time.sleep(0.5)
+    assert not left, f"processes left in the sweep's group: {left}"
+    t = pd.read_parquet(out / "results.parquet")
+    done = t[t["status"] == "ok"]
+    assert 1 <= len(done) < 8 and set(t["status"]) <= {"ok", "not run"}
+    r = subprocess.run(cmd + ["--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"8 points: 8 ok, 0 failed ({8 - len(done)} computed, {len(done)} reused)" in r.stdout
+    final = pd.read_parquet(out / "results.parquet")
+    assert (final["status"] == "ok").all()
+    pd.testing.assert_frame_equal(rows(final[final["key"].isin(done["key"])]), rows(done))
+
+
+# ------------------------------------------------------------------------------ the studies
+STUDIES = ("fidelity", "monte_carlo", "stable_step_map")
+
+
+@pytest.mark.parametrize("name", STUDIES)
+def test_shipped_study_and_its_quick_variant_agree(name):
+    """The quick variant is the study with fewer samples or grid values: same kind, scenario,
+    keys and distributions."""
+    full, quick = load_spec(sweep.spec_path(name)), load_spec(sweep.spec_path(name, quick=True))
+    assert (full.kind, full.scenario, full.columns, full.window, full.random, full.follow) == \
+        (quick.kind, quick.scenario, quick.columns, quick.window, quick.random, quick.follow)
+    assert len(design(quick)) < len(design(full))
+    for k, v in quick.grid.items():
+        assert set(v) <= set(full.grid[k])
+    if name == "fidelity":
+        assert len(design(full)) >= 200                 # "hundreds of points", both controllers
+
+
+@pytest.mark.slow
+def test_quick_studies_run(client, tmp_path):
+    """Every shipped study's quick variant runs (2 workers) with every point ok, and writes its
+    figures: histograms and the point-by-point comparison (Monte Carlo), heat maps (2-D grid).
+    The monolithic studies over 4 s (window [2, 4] s) instead of 20 s: the same design and code
+    paths at a fifth of the time (the quick variants as shipped: docs/sweeps.md)."""
+    expect = {"fidelity": ["histograms.png", "wafa_vs_woafa.png", "scatter_e_max_q1.png"],
+              "monte_carlo": ["histograms.png", "wafa_vs_woafa.png"],
+              "stable_step_map": ["heatmap_stable_step.png"]}
+    for name in STUDIES:
+        out = tmp_path / name
+        short = {"stop_time": 4.0, "window": [2.0, 4.0]} if name != "stable_step_map" else {}
+        r = run_sweep(load_spec(sweep.spec_path(name, quick=True), short), out, client=client, progress=False)
+        assert (r.table["status"] == "ok").all(), r.table["error"].tolist()
+        for f in expect[name]:
+            assert (out / f).is_file(), f
+    m = pd.read_parquet(tmp_path / "stable_step_map" / "results.parquet").set_index(
+        ["algorithm", "plant.hub_inertia1", "fast_controller.R"])
+    # the README's paper-loop limits (60.9 us Gauss-Seidel, 17.0 us Jacobi), to the bisection's 0.2 %
+    assert m.loc[("gauss-seidel", 0.0, 1.0), "stable_step"] == pytest.approx(60.9e-6, rel=3e-3)
+    assert m.loc[("jacobi", 0.0, 1.0), "stable_step"] == pytest.approx(17.0e-6, rel=3e-3)
+    assert json.loads(next((tmp_path / "fidelity" / "points").glob("*.json")).read_text())["task"]["kind"] == \
+        "monolithic"
