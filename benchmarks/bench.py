@@ -8,12 +8,15 @@ One run reports:
      slow controller's output and update, the fast controller's tau_f, the dead zone;
   2. FMU calls through fmpy's raw ctypes functions (what the master calls), per call: set the
      inputs, read the outputs (direct feedthrough: computed on read), doStep, for each of our
-     FMUs and for its trivial twin: a pythonfmu FMU with the same variables and dependencies
-     that computes nothing (built on the fly) -- the floor pythonfmu itself costs; the plant's
-     doStep at 50 us and 1 ms on both of its paths (compiled, numpy);
+     FMUs and for two twins built on the fly, pythonfmu FMUs with the same variables and
+     dependencies that compute nothing: the bare twin does no Python work per call (the
+     floor: pythonfmu's C++ wrapper alone), the default twin uses pythonfmu's own
+     per-variable getters and setters; the plant's doStep at 50 us and 1 ms on both of its
+     paths (compiled, numpy);
   3. the 20 s scenarios at their default steps (paper 50 us, practical 1 ms), Gauss-Seidel:
-     the floor (our master over the five trivial twins, and a bare loop of the same raw calls
-     with no master around it), our FMUs, per step and as a ratio to the floor;
+     the floor (the five bare twins driven by a bare loop of the same raw calls with no master
+     around it, and by our master), the default twins in our master, our FMUs, per step and as
+     a ratio to the floor;
   4. the monolithic reference (orchestrator/monolithic.py, BDF) over 20 s on the compiled
      kernels and on numpy, and co-simulation / monolithic.
 Every figure is the minimum over `--repeats` repeats (the machine is shared: the minimum is
@@ -96,7 +99,7 @@ class {model}(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         return True
-
+{bare}
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)
         index = {{v.name: i + 1 for i, v in enumerate(self.vars.values())}}
@@ -110,9 +113,21 @@ class {model}(Fmi2Slave):
 '''
 
 
-def build_twins(fmu_dir: Path, out_dir: Path) -> dict:
+BARE = '''
+    # no Python work at all per call: what pythonfmu's C++ wrapper alone costs
+    def get_real(self, vrs):
+        return [0.0] * len(vrs)
+
+    def set_real(self, vrs, values):
+        pass
+'''
+
+
+def build_twins(fmu_dir: Path, out_dir: Path, bare: bool = True) -> dict:
     """A trivial pythonfmu twin of every FMU in fmu_dir (same variable names, types,
-    causalities and output dependencies), built into out_dir; {model name: path}."""
+    causalities and output dependencies), built into out_dir; {model name: path}. bare: its
+    get_real/set_real do no Python work at all (the floor of pythonfmu's C++ wrapper); else
+    pythonfmu's own per-variable getters and setters."""
     from fmpy import read_model_description
     from pythonfmu.builder import FmuBuilder
     twins = {}
@@ -134,12 +149,13 @@ def build_twins(fmu_dir: Path, out_dir: Path) -> dict:
         deps = {u.variable.name: [d.name for d in (u.dependencies or [])] for u in md.outputs}
         # a model name of its own: pythonfmu imports every FMU's launcher into one sys.modules,
         # so a twin named like the original would silently run the original's class
-        model = f"Twin{md.modelName}"
+        model = f"{'Bare' if bare else 'Twin'}{md.modelName}"
         with tempfile.TemporaryDirectory() as tmp:
             script = Path(tmp) / f"{model}.py"
             # (with the launcher guard of fmus/pythonfmu_compat.py: without it pythonfmu 0.7
             # over-releases the script's namespace at every instantiation and the host crashes)
-            script.write_text(TWIN.format(variables=variables, dependencies=deps, model=model, original=md.modelName)
+            script.write_text(TWIN.format(variables=variables, dependencies=deps, model=model, original=md.modelName,
+                                          bare=BARE if bare else "")
                               + "\nimport ctypes as _ctypes\n" + LAUNCHER_GUARD)
             twins[md.modelName] = Path(FmuBuilder.build_FMU(script, dest=out_dir))
         for name in list(sys.modules):
@@ -272,8 +288,11 @@ def bench_kernels():
 
 
 def bench_fmu_calls(fmu_dir: Path, twins: dict):
-    print("== 2. FMU calls through fmpy (raw ctypes), us per call: ours | trivial twin (the floor)")
-    print(f"  {'FMU':18s} {'set inputs':>17s} {'get outputs':>17s} {'set + get':>17s} {'doStep 50 us':>17s}")
+    """twins: {"bare": the floor (no Python work per call), "pythonfmu": pythonfmu's own
+    per-variable getters and setters}."""
+    print("== 2. FMU calls through fmpy (raw ctypes), us per call: ours | bare twin (the floor) | "
+          "pythonfmu-default twin")
+    print(f"  {'FMU':18s} {'set inputs':>24s} {'get outputs':>24s} {'set + get':>24s} {'doStep 50 us':>24s}")
     inputs = {"SlowController": np.r_[table1.Q_INITIAL, 0.1, -0.2, 0.3, table1.Q_DESIRED, 0, 0, 0],
               "FastController": np.r_[table1.Q_INITIAL, 1e-3, -1e-4, 2e-3, 1e-4, 1e-3, 0.1, -0.2, 0.3,
                                       1e-2, -1e-3, 2e-2, 1e-3, 1e-2, 5.0, -10.0, 20.0],
@@ -282,7 +301,8 @@ def bench_fmu_calls(fmu_dir: Path, twins: dict):
     out = {}
     for model in ("SpaceRobotPlant", "Reference", "SlowController", "FastController", "DeadZoneActuator"):
         row = {}
-        for who, path in (("ours", fmu_dir / f"{model}.fmu"), ("twin", twins[model])):
+        for who, path in (("ours", fmu_dir / f"{model}.fmu"), ("bare", twins["bare"][model]),
+                          ("pythonfmu", twins["pythonfmu"][model])):
             s = Slave(path)
             try:
                 if s.inputs:
@@ -294,10 +314,10 @@ def bench_fmu_calls(fmu_dir: Path, twins: dict):
                             "step": per_call(lambda: s.step(5e-5)) * 1e6}
             finally:
                 s.close()
-        o, t = row["ours"], row["twin"]
-        cell = lambda k: f"{o[k]:7.2f} | {t[k]:6.2f}"
+        o, b, t = row["ours"], row["bare"], row["pythonfmu"]
+        cell = lambda k: f"{o[k]:6.2f} | {b[k]:6.2f} | {t[k]:6.2f}"
         extra = f"  ({verdict(o['set_get'], 'controller_set_get_us')})" if model in inputs and model != "SpaceRobotPlant" else ""
-        print(f"  {model:18s} {cell('set'):>17s} {cell('get'):>17s} {cell('set_get'):>17s} {cell('step'):>17s}{extra}")
+        print(f"  {model:18s} {cell('set'):>24s} {cell('get'):>24s} {cell('set_get'):>24s} {cell('step'):>24s}{extra}")
         out[model] = row
     print("  plant doStep (the master's raw call), us:")
     for compiled in (True, False):
@@ -384,20 +404,23 @@ def bench_scenarios(ssp_dir: Path, twins: dict, horizons: dict, repeats: int):
         h = scenarios.SCENARIOS[name].step
         T = horizons[name]
         n = int(round(T / h))
-        floor_bare = _bare_per_step(_spec_for(name, ssp_dir, twins), h, T, repeats)
-        floor_master, _ = _master_per_step(_spec_for(name, ssp_dir, twins), h, T, repeats)
+        floor_bare = _bare_per_step(_spec_for(name, ssp_dir, twins["bare"]), h, T, repeats)
+        floor_master, _ = _master_per_step(_spec_for(name, ssp_dir, twins["bare"]), h, T, repeats)
+        default_master, _ = _master_per_step(_spec_for(name, ssp_dir, twins["pythonfmu"]), h, T, repeats)
         ours, setup = _master_per_step(_spec_for(name, ssp_dir), h, T, 1 if T >= 20 else repeats)
         n20 = int(round(20.0 / h))
         wall20 = setup + ours * n20
         ext = "" if T >= 20 - 1e-9 else f" (extrapolated from {n} steps)"
         print(f"  {name} ({n20} steps of {h * 1e6:g} us):")
-        print(f"    floor: bare raw calls {floor_bare * 1e6:7.1f} us/step; our master over the trivial twins "
-              f"{floor_master * 1e6:7.1f} us/step (master's own share {(floor_master - floor_bare) * 1e6:.1f} us)")
+        print(f"    floor: the five bare twins, raw calls in a bare loop {floor_bare * 1e6:7.1f} us/step; in our master "
+              f"{floor_master * 1e6:7.1f} us/step (the master's own share {(floor_master - floor_bare) * 1e6:.1f} us); "
+              f"pythonfmu-default twins in our master {default_master * 1e6:7.1f} us/step")
         print(f"    ours:  {ours * 1e6:7.1f} us/step = {ours / floor_bare:.2f} x the bare floor, "
               f"{ours / floor_master:.2f} x the master floor; 20 s: {wall20:.1f} s wall{ext}")
         key = "paper_ratio_to_floor" if name.startswith("paper") else "practical_wall_s"
         print(f"    ({verdict(ours / floor_bare if key.startswith('paper') else wall20, key)})")
-        out[name] = dict(h=h, floor_bare_us=floor_bare * 1e6, floor_master_us=floor_master * 1e6, ours_us=ours * 1e6,
+        out[name] = dict(h=h, floor_bare_us=floor_bare * 1e6, floor_master_us=floor_master * 1e6,
+                         pythonfmu_twins_master_us=default_master * 1e6, ours_us=ours * 1e6,
                          ratio_bare=ours / floor_bare, ratio_master=ours / floor_master, wall20_s=wall20,
                          setup_s=setup, extrapolated=bool(ext))
     return out
@@ -449,7 +472,9 @@ def main(argv=None):
         ssp_dir = tmp / "ssp"
         scenarios.build_ssps(fmu_dir, ssp_dir)
         print(figures["machine"] + f"; horizons {horizons}, monolithic {mono_T:g} s, repeats {args.repeats}")
-        twins = build_twins(fmu_dir, tmp / "twins") if only & {"fmus", "scenarios"} else {}
+        twins = ({"bare": build_twins(fmu_dir, tmp / "bare", bare=True),
+                  "pythonfmu": build_twins(fmu_dir, tmp / "twins", bare=False)}
+                 if only & {"fmus", "scenarios"} else {})
         if "kernels" in only:
             figures["kernels"] = bench_kernels()
         if "fmus" in only:

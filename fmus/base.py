@@ -32,6 +32,7 @@ from __future__ import annotations
 import copy
 import math
 import pickle
+import struct
 import traceback
 from typing import Callable, Dict, Iterable, List, Optional, Sequence
 from xml.etree.ElementTree import Element
@@ -174,7 +175,7 @@ class SpaceRobotSlave(Fmi2Slave):
 
     def add_inputs(self, specs) -> List[str]:
         """Register (name, unit, description) continuous inputs as self.u[0..], in order (the
-        subclass creates `self.u`); returns their names."""
+        subclass creates `self.u`, a float64 vector it never rebinds); returns their names."""
         for name, unit, description in specs:
             index = len(self._inputs)
             self._inputs.append(name)
@@ -184,6 +185,10 @@ class SpaceRobotSlave(Fmi2Slave):
                                  getter=lambda i=index: self.u[i], setter=lambda v, i=index: self._set_input(i, v))
             self._input_vrs.append(var.value_reference)
             self._input_index[var.value_reference] = index
+        # set_real's fast path writes the whole vector with one struct.pack_into (half the
+        # time of a numpy assignment from a list)
+        self._pack_inputs = struct.Struct(f"={len(self._inputs)}d").pack_into
+        self._input_bytes = memoryview(self.u).cast("B")
         return [name for name, _, _ in specs]
 
     def _set_input(self, i: int, v: float):
@@ -252,7 +257,7 @@ class SpaceRobotSlave(Fmi2Slave):
                 if s - s == 0.0:
                     if self._nonfinite_inputs:
                         self._nonfinite_inputs.clear()
-                    self.u[:] = values
+                    self._pack_inputs(self._input_bytes, 0, *values)     # into self.u, in place
                     self._outputs_dirty = True
                     return
             for vr, value in zip(vrs, values):
