@@ -26,7 +26,8 @@ code version (the project's model and orchestration sources as they are on disk,
 included; of this file only the evaluation section) and, for co-simulations, the FMUs (their
 content, without the build's GUID and timestamp). Running the same command again reuses every
 such point; Ctrl-C keeps them (the tables are rebuilt on interrupt). Points lost to the engine
-(a worker that died twice, a lost connection) are not cached: a rerun tries them again.
+(a worker that died twice, a lost connection, a worker running other code than the client) are
+not cached: a rerun tries them again.
 
 Outputs in OUT: results.parquet and results.csv (one row per point: the design keys named as in
 the spec, `sample`, `status`, `error`, `wall_s`, the metrics, `key`), summary.md and plots.
@@ -53,11 +54,11 @@ from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .master import ALGORITHMS
 from .report import AGREE_FACTOR, COORDS, FLEX, PAPER
 from .system import SystemSpecError
 
 KINDS = ("cosimulation", "monolithic", "stable-step")
-ALGORITHMS = ("gauss-seidel", "jacobi")          # as orchestrator/master.py
 STUDIES_DIR = Path(__file__).resolve().parent / "studies"
 REPO = Path(__file__).resolve().parent.parent
 # The scheduler retries a point whose worker process died this many times (then KilledWorker).
@@ -73,13 +74,16 @@ DEFAULT_OUTPUT_INTERVAL = 1e-3      # s, the monolithic kind's output sampling (
 TOP_KEYS = ("description", "scenario", "kind", "stop_time", "step", "algorithm", "window", "output_interval",
             "set", "grid", "random", "points", "follow")
 SPECIAL_KEYS = ("step", "algorithm")
-RANDOM_KEYS = ("samples", "seed")
 APPROXIMATOR_KEY = "slow_controller.use_approximator"
 VARIANT_LABEL = {True: "DSC-wAFA", False: "DSC-woAFA"}
 
 
 class SweepSpecError(SystemSpecError):
     """A bad sweep spec: the message names the file, the key and the value."""
+
+
+class SweepEngineError(RuntimeError):
+    """The cluster cannot be used (an unreachable scheduler)."""
 
 
 # ============================================================================== the spec
@@ -862,18 +866,26 @@ def default_workers() -> int:
 
 
 @contextlib.contextmanager
-def connect(workers: Optional[int] = None, scheduler: Optional[str] = None):
-    """A dask Client: to the running cluster at `scheduler`, or to a new LocalCluster of
-    `workers` single-threaded worker processes (default: one per core)."""
+def connect(workers: Optional[int] = None, scheduler: Optional[str] = None, timeout: str = "20s"):
+    """A dask Client: to the running cluster at `scheduler` (SweepEngineError if it cannot be
+    reached within `timeout`), or to a new LocalCluster of `workers` single-threaded worker
+    processes (default: one per core)."""
     import logging
 
     import dask
     from distributed import Client, LocalCluster
     # The points record what failed (worker deaths included); the engine's own log lines would
     # only interleave with the progress line.
-    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+    # Dask's statistical profiler samples each task's Python stack every 10 ms: 10 % of a
+    # monolithic point's time here (benchmarks/bench_sweep.py). Off for our local workers.
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                          "distributed.worker.profile.enabled": False}):
         if scheduler:
-            with Client(scheduler, timeout="30s") as client:
+            try:
+                client = Client(scheduler, timeout=timeout)
+            except OSError as exc:              # refused, unreachable, timed out
+                raise SweepEngineError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+            with client:
                 yield client
         else:
             n = workers or default_workers()
@@ -1181,9 +1193,9 @@ def write_summary(spec: SweepSpec, outcome: SweepOutcome) -> Path:
     if outcome.engine_failed:
         L += [f"{outcome.engine_failed} points were lost to the engine (a worker that died twice, a lost "
               f"connection, a worker running other code): not cached, the same command tries them again.", ""]
-    if "wall_s" in t and t["wall_s"].notna().any():
-        L.append(f"Wall time per point: median {t['wall_s'].median():.3g} s, max {t['wall_s'].max():.3g} s.")
-        L.append("")
+    if t["wall_s"].notna().any():
+        L += [f"Run time of the points on their workers: {_duration(t['wall_s'].sum())} in all, median "
+              f"{t['wall_s'].median():.3g} s, max {t['wall_s'].max():.3g} s per point.", ""]
     failed = t[t["status"] == "failed"]
     if len(failed):
         L += ["## Failed points", "", "| " + " | ".join(spec.columns + ["error"]) + " |",
@@ -1214,18 +1226,33 @@ def write_summary(spec: SweepSpec, outcome: SweepOutcome) -> Path:
     return path
 
 
+def _stable_step_cells(sub, axes):
+    """(steps, open): the median stable step per cell (rows axes[0], columns axes[1]) and whether
+    the loop was stable over the whole analysed range (no unstable step found: rho_above empty),
+    the step then being the range's end, a lower bound."""
+    sub = sub.assign(_open=sub["rho_above"].isna() & (sub["stable_step"] > 0))
+    steps = sub.pivot_table(index=axes[0], columns=axes[1], values="stable_step", aggfunc="median")
+    open_ = sub.pivot_table(index=axes[0], columns=axes[1], values="_open", aggfunc="max")
+    return steps, open_.reindex_like(steps).fillna(False).astype(bool)
+
+
+def _step_text(v: float, is_open: bool) -> str:
+    return ("≥ " if is_open else "") + f"{v * 1e3:.3g}"
+
+
 def _stable_step_tables(spec, t) -> List[str]:
     axes = _numeric_axes(spec, t)
     if len(axes) != 2:
         return []
     L = []
     for label, sub in _groups(spec, t):
-        piv = sub.pivot_table(index=axes[0], columns=axes[1], values="stable_step", aggfunc="median")
+        steps, open_ = _stable_step_cells(sub[sub["status"] == "ok"], axes)
         L += [f"## Largest stable step (ms), {label}: rows `{axes[0]}`, columns `{axes[1]}`", "",
-              "| | " + " | ".join(_fmt(c) for c in piv.columns) + " |", "|---|" + "---|" * len(piv.columns)]
-        for idx, r in piv.iterrows():
-            L.append(f"| {_fmt(idx)} | " + " | ".join(_fmt(v * 1e3, "{:.3g}") for v in r) + " |")
-        L.append("")
+              "| | " + " | ".join(_fmt(c) for c in steps.columns) + " |", "|---|" + "---|" * len(steps.columns)]
+        for idx, r in steps.iterrows():
+            L.append(f"| {_fmt(idx)} | " + " | ".join(_step_text(v, open_.loc[idx, c]) if np.isfinite(v) else "-"
+                                                    for c, v in r.items()) + " |")
+        L += ["", "(≥: stable over the whole analysed range; the step given is its end.)", ""]
     return L
 
 
@@ -1336,11 +1363,16 @@ def _plot_lines(plt, spec, ok, key, metrics, path):
 def _plot_heatmaps(plt, spec, ok, axes, m, path):
     from matplotlib.colors import LogNorm
     groups = _groups(spec, ok)
-    fig, axs = plt.subplots(1, len(groups), figsize=(4.8 * len(groups), 4.0), squeeze=False)
+    nx, ny = ok[axes[1]].nunique(), ok[axes[0]].nunique()
+    w, h = max(4.8, 0.62 * nx + 2.2), max(4.0, 0.38 * ny + 1.8)      # room for the cell labels
+    fig, axs = plt.subplots(1, len(groups), figsize=(w * len(groups), h), squeeze=False)
     vals = ok[m].to_numpy(float)
     norm = LogNorm(np.nanmin(vals), np.nanmax(vals)) if _log_ok(vals) else None
     for ax, (label, sub) in zip(axs[0], groups):
-        piv = sub.pivot_table(index=axes[0], columns=axes[1], values=m, aggfunc="median")
+        if m == "stable_step":
+            piv, open_ = _stable_step_cells(sub, axes)
+        else:
+            piv, open_ = sub.pivot_table(index=axes[0], columns=axes[1], values=m, aggfunc="median"), None
         im = ax.imshow(piv.to_numpy(float), origin="lower", aspect="auto", norm=norm, cmap="viridis")
         ax.set_xticks(range(len(piv.columns)), [_fmt(c) for c in piv.columns], rotation=45, fontsize=7)
         ax.set_yticks(range(len(piv.index)), [_fmt(c) for c in piv.index], fontsize=7)
@@ -1349,7 +1381,7 @@ def _plot_heatmaps(plt, spec, ok, axes, m, path):
         ax.set_title(label, fontsize=9)
         for (r, c), v in np.ndenumerate(piv.to_numpy(float)):
             if np.isfinite(v):
-                text = f"{v * 1e3:.3g}" if m == "stable_step" else f"{v:.2g}"
+                text = _step_text(v, bool(open_.iat[r, c])) if open_ is not None else f"{v:.2g}"
                 shade = im.cmap(im.norm(v))
                 ax.text(c, r, text, ha="center", va="center", fontsize=6,
                         color="k" if 0.299 * shade[0] + 0.587 * shade[1] + 0.114 * shade[2] > 0.5 else "w")
@@ -1363,7 +1395,7 @@ def _plot_histograms(plt, spec, ok, metrics, path):
     for ax, m in zip(axs[0], metrics):
         vals = ok[m].to_numpy(float)
         vals = vals[np.isfinite(vals)]
-        log = _log_ok(vals) and vals.max() / vals.min() > 20
+        log = _log_ok(vals)      # errors and steps spread over decades; the paper's lines too
         bins = np.geomspace(vals.min(), vals.max(), 30) if log else 30
         for label, sub in _groups(spec, ok):
             ax.hist(sub[m].to_numpy(float), bins=bins, alpha=0.55, label=label)
@@ -1381,6 +1413,8 @@ def _plot_histograms(plt, spec, ok, metrics, path):
 
 
 def _plot_scatter(plt, spec, ok, m, path):
+    import matplotlib
+    import matplotlib.ticker
     keys = list(spec.random)
     n = len(keys)
     cols = min(4, n)
@@ -1393,6 +1427,7 @@ def _plot_scatter(plt, spec, ok, m, path):
             ax.set_yscale("log")
         if spec.random[key].name == "loguniform":
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel(key, fontsize=7)
         ax.tick_params(labelsize=7)
     for ax in list(axs.flat)[n:]:
@@ -1466,6 +1501,8 @@ def cmd_sweep(args) -> None:
     except SweepInterrupted as exc:
         print(str(exc), file=sys.stderr)
         raise SystemExit(130)
+    except SweepEngineError as exc:
+        raise SystemExit(f"error: {exc}")
     ok = int((outcome.table["status"] == "ok").sum())
     print(f"{outcome.total} points: {ok} ok, {outcome.failed} failed ({outcome.computed} computed, "
           f"{outcome.reused} reused) in {_duration(outcome.wall_s)}; wrote {out / 'results.parquet'}, "
@@ -1479,7 +1516,8 @@ def register(subparsers) -> None:
         description="Run every point of a sweep spec (TOML, docs/sweeps.md) on a Dask cluster: a local one by "
                     "default, or a running one (--scheduler). Finished points are cached in OUT/points and "
                     "reused by the same command; Ctrl-C keeps them.")
-    p.add_argument("spec", help="the spec file, or a shipped study: fidelity, stable_step_map, monte_carlo")
+    p.add_argument("spec", help="the spec file, or a shipped study (orchestrator/studies/): fidelity, "
+                                "fidelity_check, monte_carlo, stable_step_map")
     p.add_argument("--quick", action="store_true", help="the spec's _quick variant (a minute or two)")
     p.add_argument("--out", help="output folder (default out/sweep/<spec name>)")
     p.add_argument("--workers", type=int, help="local cluster: worker processes (default: one per core)")

@@ -373,6 +373,12 @@ def test_progress_plain_lines_when_not_a_terminal():
     assert lines[-1].startswith("sweep: 40/40 done (4 failed, 0 reused)") and "points/min" in lines[-1]
 
 
+def test_an_unreachable_scheduler_is_one_clear_error():
+    with pytest.raises(sweep.SweepEngineError, match=r"cannot reach the Dask scheduler at tcp://127.0.0.1:\d+: "):
+        with sweep.connect(scheduler=f"tcp://127.0.0.1:{_free_port()}", timeout="1s"):
+            pass
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -475,18 +481,27 @@ def test_ctrl_c_keeps_the_finished_points(tmp_path):
 STUDIES = ("fidelity", "monte_carlo", "stable_step_map")
 
 
-@pytest.mark.parametrize("name", STUDIES)
+@pytest.mark.parametrize("name", STUDIES + ("fidelity_check",))
 def test_shipped_study_and_its_quick_variant_agree(name):
-    """The quick variant is the study with fewer samples or grid values: same kind, scenario,
-    keys and distributions."""
+    """The quick variant is the study with fewer samples or grid values, or a shorter run: same
+    kind, scenario, keys and distributions."""
     full, quick = load_spec(sweep.spec_path(name)), load_spec(sweep.spec_path(name, quick=True))
-    assert (full.kind, full.scenario, full.columns, full.window, full.random, full.follow) == \
-        (quick.kind, quick.scenario, quick.columns, quick.window, quick.random, quick.follow)
-    assert len(design(quick)) < len(design(full))
+    assert (full.kind, full.scenario, full.columns, full.random, full.follow, full.points) == \
+        (quick.kind, quick.scenario, quick.columns, quick.random, quick.follow, quick.points)
+    assert len(design(quick)) < len(design(full)) or quick.stop_time < full.stop_time
     for k, v in quick.grid.items():
         assert set(v) <= set(full.grid[k])
     if name == "fidelity":
         assert len(design(full)) >= 200                 # "hundreds of points", both controllers
+
+
+def test_fidelity_check_runs_the_fidelity_studys_points():
+    """fidelity_check.toml's points are samples of fidelity.toml (its design, the same values)."""
+    check = load_spec(sweep.spec_path("fidelity_check"))
+    drawn = [{k: v for k, v in p.values.items() if k != sweep.APPROXIMATOR_KEY}
+             for p in design(load_spec(sweep.spec_path("fidelity")))]
+    for p in check.points:
+        assert p in drawn
 
 
 @pytest.mark.slow
