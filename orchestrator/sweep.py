@@ -440,6 +440,9 @@ def parse_spec(raw: Mapping, path: Optional[Path] = None) -> SweepSpec:
         for v in values:
             check.value("follow", key, kind_, v)
         spec.follow[key] = source
+    for key in SPECIAL_KEYS:
+        if key in raw and key in spec.columns:
+            raise SweepSpecError(f"{where}: {key} is given at the top and as a design key: one or the other")
     return spec
 
 
@@ -874,8 +877,6 @@ def connect(workers: Optional[int] = None, scheduler: Optional[str] = None, time
 
     import dask
     from distributed import Client, LocalCluster
-    # The points record what failed (worker deaths included); the engine's own log lines would
-    # only interleave with the progress line.
     # Dask's statistical profiler samples each task's Python stack every 10 ms: 10 % of a
     # monolithic point's time here (benchmarks/bench_sweep.py). Off for our local workers.
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
@@ -889,6 +890,8 @@ def connect(workers: Optional[int] = None, scheduler: Optional[str] = None, time
                 yield client
         else:
             n = workers or default_workers()
+            # silence_logs: the points record what failed (worker deaths included); the engine's
+            # own log lines would only interleave with the progress line.
             with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                               silence_logs=logging.CRITICAL) as cluster, Client(cluster) as client:
                 client.register_plugin(_leave_ctrl_c_to_the_client())
@@ -1005,15 +1008,15 @@ def _compute(client, todo, ssp, ssp_sha, cache, rows, engine_failed, bar) -> boo
     """Submit the points and collect them as they finish; True if interrupted (Ctrl-C)."""
     from distributed import KilledWorker, as_completed
     payload = None
-    if ssp is not None:
-        # A task holding the bytes (not `scatter`): if every worker holding a copy dies, the
-        # scheduler can recompute it from its spec.
-        payload = client.submit(_bytes, ssp, key=f"spacerobot-ssp-{ssp_sha[:20]}", pure=False)
     futures = {}
-    for t in todo:
-        f = client.submit(evaluate, t, payload, key=f"spacerobot-point-{t['key']}", pure=False)
-        futures[f] = t
     try:
+        if ssp is not None:
+            # A task holding the bytes (not `scatter`): if every worker holding a copy dies, the
+            # scheduler can recompute it from its spec.
+            payload = client.submit(_bytes, ssp, key=f"spacerobot-ssp-{ssp_sha[:20]}", pure=False)
+        for t in todo:
+            f = client.submit(evaluate, t, payload, key=f"spacerobot-point-{t['key']}", pure=False)
+            futures[f] = t
         for f in as_completed(list(futures)):
             t = futures.pop(f)
             try:
@@ -1032,7 +1035,7 @@ def _compute(client, todo, ssp, ssp_sha, cache, rows, engine_failed, bar) -> boo
             bar.update(row["status"] != "ok")
         return False
     except KeyboardInterrupt:
-        client.cancel(list(futures), force=True)
+        client.cancel(list(futures) + ([payload] if payload is not None else []), force=True)
         return True
 
 
@@ -1059,10 +1062,10 @@ def _finish(spec, out_dir, tasks, points, rows, engine_failed, reused, wall, int
     table = pd.DataFrame.from_records(records)
     table.to_parquet(out_dir / "results.parquet", index=False)
     table.to_csv(out_dir / "results.csv", index=False)
+    versions = f"code {tasks[0]['code']}" + (f", FMUs {tasks[0]['fmu']}" if tasks[0]["fmu"] else "")
     outcome = SweepOutcome(table, out_dir, len(tasks), len(rows) - reused, reused,
                            int((table["status"] == "failed").sum()), len(engine_failed), wall, interrupted,
-                           cluster_text, f"code {tasks[0]['code']}" + (f", FMUs {tasks[0]['fmu']}" if tasks[0]["fmu"]
-                                                                      else "") if tasks else "")
+                           cluster_text, versions)
     outcome.figures = write_plots(spec, table, out_dir) if plots else []
     write_summary(spec, outcome)
     return outcome

@@ -134,6 +134,9 @@ BAD_SPECS = [
     (dict(scenario="paper_wAFA", points=[{"actuator.b_r1": 1.0}, {"actuator.b_r2": 1.0}]),
      "every point must set the same keys"),
     (dict(scenario="paper_wAFA", set={"plant.l1": "long"}), "[set] 'plant.l1' = 'long': must be a finite number"),
+    (dict(scenario="paper_wAFA", algorithm="jacobi", grid={"algorithm": ["gauss-seidel"]}),
+     "algorithm is given at the top and as a design key"),
+    (dict(scenario="paper_wAFA", set={"step": 1e-3}), "'step' cannot be in [set]"),
 ]
 
 
