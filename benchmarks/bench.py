@@ -26,10 +26,15 @@ the least disturbed). Horizons: --quick (paper 0.2 s, practical 2 s, monolithic 
 """
 from __future__ import annotations
 
-import argparse
-import ctypes
-import json
-import platform
+import os
+
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):   # as orchestrator/__init__.py
+    os.environ.setdefault(_name, "1")
+
+import argparse  # noqa: E402
+import ctypes  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
 import shutil
 import sys
 import tempfile

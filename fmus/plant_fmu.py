@@ -110,7 +110,14 @@ class SpaceRobotPlant(SpaceRobotSlave):
 
     def _energy(self):
         N = self.layout.n
-        return self.model.energy(self.y[:N], self.y[N:])
+        x, v = self.y[:N], self.y[N:]
+        kernel = self.integrator.kernel
+        if kernel is None:
+            return self.model.energy(x, v)
+        # M from the kernel: numpy's M is a (64,) @ (64, 64) complex product, large enough for
+        # OpenBLAS to wake its threads, which cost ms per call when the host is busy
+        M, _ = kernel.mass_and_velocity_terms(x, v)
+        return 0.5 * float(v @ M @ v) + self.model.potential_energy(x)
 
     def _momentum(self):
         N = self.layout.n

@@ -9,10 +9,15 @@ test that uses `fmu_dir`), `cosim` (runs whole co-simulations; set for every tes
 `ssp_dir`), `slow` (takes more than ~10 s on its own). `-m "not slow"` gives a quick run.
 RuntimeWarning is an error (pyproject.toml) unless a test expects it (pytest.warns).
 """
+import os
 import sys
 from pathlib import Path
 
-import pytest
+# one BLAS thread, as the orchestrator sets it (orchestrator/__init__.py), before numpy loads
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import pytest  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
