@@ -450,7 +450,10 @@ def test_ctrl_c_keeps_the_finished_points(tmp_path):
                     '[grid]\n"actuator.b_r1" = [2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]\n')
     out = tmp_path / "out"
     cmd = [PY, "-m", "orchestrator.cli", "sweep", str(spec), "--workers", "2", "--out", str(out)]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # SIGINT at its default disposition, as under a terminal: a CI runner that starts the suite in
+    # the background (bash without job control) has it ignored, and a child would inherit that.
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.time() + 120
         while not (out / "points").is_dir() or not list((out / "points").glob("*.json")):
