@@ -3,7 +3,10 @@
 Each wrapper is built from the numpy object it mirrors (SlowController, FastController,
 DeadZoneParameters) and reads every constant from it (fits, gains, fuzzy centres), so the
 numpy code stays the one definition and the reference the tests compare against. Inputs are
-the FMUs' flat input vectors; every call writes into a caller's preallocated array.
+the FMUs' flat input vectors; every call writes into a caller's preallocated array. Every
+array's size, dtype and contiguity is checked before its pointer reaches the kernel
+(plant/native.py `checked`: a KernelArrayError naming the array and both sizes); `bind` checks
+the FMU's fixed arrays once (they are updated in place, never rebound or resized).
 `library()` returns (None, why) when no compiled library is available: callers then use numpy.
 """
 from __future__ import annotations
@@ -93,9 +96,14 @@ class CompiledSlowController(_Struct):
         self._derivatives = _function(lib, "sr_slow_derivatives", *(ctypes.c_void_p,) * 4)
         self._consts = np.zeros(7)
         self._consts_h = None
+        self._n_state, self._n_u, self._n1 = controller.n_state, 4 * n1, n1
+
+    def _args(self, state, u, out, out_size):
+        chk = native.checked
+        return chk("state", state, self._n_state), chk("u", u, self._n_u), chk("out", out, out_size, True)
 
     def output(self, state, u, out) -> None:
-        self._output(self._ref, state.ctypes.data, u.ctypes.data, out.ctypes.data)
+        self._output(self._ref, *self._args(state, u, out, self._n1))
 
     def constants(self, h: float) -> int:
         """Pointer to the exact-update constants for step h (recomputed when h changes)."""
@@ -105,16 +113,21 @@ class CompiledSlowController(_Struct):
         return self._consts.ctypes.data
 
     def update(self, state, u, h: float, out) -> None:
-        self._update(self._ref, state.ctypes.data, u.ctypes.data, self.constants(h), out.ctypes.data)
+        ps, pu, po = self._args(state, u, out, self._n_state)
+        self._update(self._ref, ps, pu, self.constants(h), po)
 
     def derivatives(self, state, u, out) -> None:
-        self._derivatives(self._ref, state.ctypes.data, u.ctypes.data, out.ctypes.data)
+        self._derivatives(self._ref, *self._args(state, u, out, self._n_state))
 
     def bind(self, state, u, out, scratch):
         """(output(), step(h)) bound to fixed arrays (updated in place, so the pointers stay
         valid): the FMU's hot path. step returns 0, or the first non-finite entry + 1 (the state
         is then unchanged)."""
-        ref, ps, pu, po, pscratch = self._ref, state.ctypes.data, u.ctypes.data, out.ctypes.data, scratch.ctypes.data
+        chk = native.checked
+        ps = chk("state", state, self._n_state, True)
+        pu, po = chk("u", u, self._n_u), chk("out", out, self._n1, True)
+        pscratch = chk("scratch", scratch, self._n_state, True)
+        ref = self._ref
         output, step, constants = self._output, self._step, self.constants
         # (the default argument keeps this wrapper, and the arrays its struct points into, alive)
         return (lambda keep=self: output(ref, ps, pu, po)), (lambda h, keep=self: step(ref, ps, pu, constants(h), pscratch))
@@ -140,17 +153,22 @@ class CompiledFastController(_Struct):
                    inv_Ktilde=controller._inv_Ktilde, inv_eps=controller._inv_eps, inv_eps2=controller._inv_eps2,
                    work=work)
         self._output = _function(lib, "sr_fast_output", *(ctypes.c_void_p,) * 3)
+        self._n_u, self._n1 = 2 * N + n1, n1
 
     def set_gain(self, K) -> None:
+        K = np.asarray(K, dtype=float)
+        if K.shape != self._keep["K"].shape:
+            raise native.KernelArrayError(f"kernel array K: shape {K.shape}, the kernel reads {self._keep['K'].shape}")
         self._keep["K"][...] = K
 
     def output(self, u, out) -> int:
         """0, or 1 if M_ss is not positive definite at the measured q."""
-        return self._output(self._ref, u.ctypes.data, out.ctypes.data)
+        return self._output(self._ref, native.checked("u", u, self._n_u), native.checked("out", out, self._n1, True))
 
     def bind(self, u, out):
         """output() bound to fixed arrays: the FMU's hot path (keeps this wrapper alive)."""
-        ref, pu, po, output = self._ref, u.ctypes.data, out.ctypes.data, self._output
+        pu, po = native.checked("u", u, self._n_u), native.checked("out", out, self._n1, True)
+        ref, output = self._ref, self._output
         return lambda keep=self: output(ref, pu, po)
 
 
@@ -169,11 +187,13 @@ class CompiledDeadZone(_Struct):
                    m_l=np.array(params.m_l), m_r=np.array(params.m_r),
                    arrangement=ARRANGEMENTS.index(params.arrangement))
         self._output = _function(lib, "sr_dead_zone_output", *(ctypes.c_void_p,) * 3)
+        self._n1 = params.n_joints + 1
 
     def output(self, u, out) -> None:
-        self._output(self._ref, u.ctypes.data, out.ctypes.data)
+        self._output(self._ref, native.checked("u", u, 2 * self._n1), native.checked("out", out, self._n1, True))
 
     def bind(self, u, out):
         """output() bound to fixed arrays: the FMU's hot path (keeps this wrapper alive)."""
-        ref, pu, po, output = self._ref, u.ctypes.data, out.ctypes.data, self._output
+        pu, po = native.checked("u", u, 2 * self._n1), native.checked("out", out, self._n1, True)
+        ref, output = self._ref, self._output
         return lambda keep=self: output(ref, pu, po)

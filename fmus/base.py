@@ -12,7 +12,12 @@ What every FMU gets from it:
 - non-finite inputs caught where they are used (doStep, and direct-feedthrough outputs, which
   then keep their last finite values instead of becoming NaN), never at fmi2SetReal, where an
   exception would be fmi2Fatal and a host may still overwrite the value;
-- full-state fmi2GetFMUstate/fmi2SetFMUstate, serialized by pickle, returning copies.
+- the FMI 2.0 call sequence (one `Phase`): fixed parameters only before initialization ends,
+  nothing set after fmi2Terminate, doStep only between initialization and fmi2Terminate; a
+  forbidden call is logged naming the variable and the phase (`CallRefused`);
+- full-state fmi2GetFMUstate/fmi2SetFMUstate, serialized to a fixed binary layout that cannot
+  run code (fmus/fmu_state.py); a state is validated field by field against the instance before
+  anything of it changes, and arrays are restored in place (the compiled kernels point to them).
 
 The FMI glue is batched: `set_real` of the whole input vector (what a master sends every
 step) is one list assignment into `self.u` plus a non-finite test on the sum, and `get_real`
@@ -29,12 +34,11 @@ the handler its references before an exception can leave it.
 """
 from __future__ import annotations
 
-import copy
+import enum
 import math
-import pickle
 import struct
 import traceback
-from typing import Callable, Dict, Iterable, List, Optional, Sequence
+from typing import Callable, Dict, Iterable, List, Optional
 from xml.etree.ElementTree import Element
 
 import numpy as np
@@ -44,7 +48,8 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real
 
-from fmus import model_description
+from fmus import fmu_state, model_description
+from fmus.fmu_state import Field, FmuState, StateError, fixed_shape
 from fmus.model_description import UNIT_DEFINITIONS
 from fmus.pythonfmu_compat import (FMI_ENTRY_POINTS, finalize_python_first, fmi_entry, install_entry_points,
                                    reraise_from_entry)
@@ -55,12 +60,24 @@ class StepFailure(Exception):
     """A failure inside doStep that the FMU reports as fmi2Discard with an error log."""
 
 
-class _InvalidState:
-    """What `_fmu_state_from_bytes` returns for bytes it cannot read (raising there could not be
-    made safe: pythonfmu calls it on the class); `_set_fmu_state` refuses it."""
+class CallRefused(Exception):
+    """An FMI call the instance refuses (forbidden in its phase, or a state that does not fit):
+    logged with status error first, then raised, which pythonfmu returns as fmi2Fatal (the only
+    refusal it offers from Python). The instance is unchanged and stays usable (memory-safe:
+    fmus/pythonfmu_compat.py, workaround 1)."""
 
-    def __init__(self, reason: str):
-        self.reason = reason
+
+class Phase(enum.Enum):
+    """The FMI 2.0 co-simulation state of an instance (the standard's state machine, as the
+    Modelica Reference-FMUs enforce it)."""
+    INSTANTIATED = "instantiated"
+    INITIALIZATION_MODE = "initialization mode"
+    STEP_MODE = "step mode"                 # after fmi2ExitInitializationMode (slaveInitialized)
+    TERMINATED = "terminated"
+
+
+_TERMINATED, _STEP_MODE = Phase.TERMINATED, Phase.STEP_MODE
+_PARAMETER_PHASES = (Phase.INSTANTIATED, Phase.INITIALIZATION_MODE)
 
 
 
@@ -73,8 +90,10 @@ class SpaceRobotSlave(Fmi2Slave):
     author = "space-robot-fmi"
     license = "MIT"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=1e-3)
-    # Attributes (besides registered variables) that make up the full FMU state.
-    state_attributes: Sequence[str] = ()
+    # Attributes (besides the parameters, inputs, time and phase) that make up the full FMU
+    # state: name -> fmus.fmu_state.Field (a Field with shape None is a scalar; ARRAY: a float64
+    # array of the attribute's current shape, restored in place).
+    state_attributes: Dict[str, Field] = {}
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -99,8 +118,11 @@ class SpaceRobotSlave(Fmi2Slave):
         self._outputs_dirty = True
         self._preview_valid = False
         self._preview_broken = False
-        self._initialized = False
+        self.phase = Phase.INSTANTIATED
+        self._initialized = False           # parameters accepted and the model built
         self._failed = None
+        self._parameter_types: Dict[str, str] = {}     # name -> state type code
+        self._state_spec_cache = None
         self._feedthrough = False
         self._nonfinite_inputs = set()
         self._good_out = None           # the last finite outputs (a list; feedthrough FMUs)
@@ -123,6 +145,7 @@ class SpaceRobotSlave(Fmi2Slave):
         """A fixed Real parameter stored as attribute `name` (exact start value)."""
         setattr(self, name, float(start))
         self._parameters.append(name)
+        self._parameter_types[name] = "float64"
         return self._register(name, Fmi2Causality.parameter, unit, description,
                               variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
                               getter=lambda n=name: getattr(self, n),
@@ -158,6 +181,9 @@ class SpaceRobotSlave(Fmi2Slave):
         return lib
 
     def _set_parameter(self, name, value):
+        if self.phase not in _PARAMETER_PHASES:
+            self._refuse(f"{name} not set to {value!r} in {self.phase.value}: {name} is a fixed parameter, set only "
+                         f"before fmi2ExitInitializationMode (FMI 2.0); it keeps {getattr(self, name)!r}")
         setattr(self, name, value)
         self._preview_valid = False     # initial unknowns follow the parameters
 
@@ -166,6 +192,7 @@ class SpaceRobotSlave(Fmi2Slave):
         cls, cast = (Integer, int) if kind == "integer" else (Boolean, bool)
         setattr(self, name, cast(start))
         self._parameters.append(name)
+        self._parameter_types[name] = "int64" if kind == "integer" else "bool"
         var = cls(name, causality=Fmi2Causality.parameter, description=description,
                   variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
                   getter=lambda n=name: getattr(self, n),
@@ -252,6 +279,8 @@ class SpaceRobotSlave(Fmi2Slave):
 
     def set_real(self, vrs, values):
         try:
+            if self.phase is _TERMINATED:
+                self._refuse_after_terminate("fmi2SetReal", vrs)
             if vrs == self._input_vrs:      # the whole input vector in order: what a master sends
                 s = sum(values)
                 if s - s == 0.0:
@@ -260,15 +289,22 @@ class SpaceRobotSlave(Fmi2Slave):
                     self._pack_inputs(self._input_bytes, 0, *values)     # into self.u, in place
                     self._outputs_dirty = True
                     return
-            for vr, value in zip(vrs, values):
+            for vr, value in zip(vrs, values):      # refusals first: all or nothing is set
                 var = self.vars[vr]
                 if not isinstance(var, Real):
                     raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
+                if vr not in self._input_index:
+                    if var.setter is None:
+                        self._refuse(f"{var.name} not set to {value!r}: it is {var.causality.name} (only parameters "
+                                     "and inputs can be set)")
+                    if self.phase not in _PARAMETER_PHASES:
+                        var.setter(value)               # refuses, naming the parameter and the phase
+            for vr, value in zip(vrs, values):
                 i = self._input_index.get(vr)
                 if i is not None:
                     self._set_input(i, value)
                 else:
-                    var.setter(value)
+                    self.vars[vr].setter(value)
         except BaseException as exc:
             reraise_from_entry(self, exc)
             raise
@@ -302,6 +338,11 @@ class SpaceRobotSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
+            if self.phase is not _STEP_MODE:    # (Discard, not Fatal: the host stays alive)
+                self.log(f"{self.instance_name}: doStep refused in {self.phase.value} at t={current_time}: fmi2DoStep "
+                         "is allowed only after fmi2ExitInitializationMode and before fmi2Terminate (FMI 2.0)",
+                         Fmi2Status.error)
+                return False
             if self._failed is not None:
                 what = "refused" if not self._initialized else "after an earlier failure"
                 self.log(f"{self.instance_name}: doStep {what} ({self._failed})", Fmi2Status.error)
@@ -330,10 +371,36 @@ class SpaceRobotSlave(Fmi2Slave):
     do_step._fmi_entry = True
 
     # ------------------------------------------------------------------ lifecycle
+    def _refuse(self, message: str):
+        """Log `message` (status error) and raise CallRefused (fmi2Fatal); nothing changed."""
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+        raise CallRefused(message)
+
+    def _refuse_after_terminate(self, call: str, vrs):
+        names = [self.vars[vr].name if vr in self.vars else f"valueReference {vr}" for vr in list(vrs)[:4]]
+        self._refuse(f"{call} of {', '.join(names)}{', ...' if len(vrs) > 4 else ''} refused in terminated: after "
+                     "fmi2Terminate only getters, fmi2Reset and fmi2FreeInstance are allowed (FMI 2.0)")
+
+    def _require_phase(self, call: str, phase: Phase, after: str):
+        if self.phase is not phase:
+            self._refuse(f"{call} refused in {self.phase.value}: allowed only {after} (FMI 2.0)")
+
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._require_phase("fmi2SetupExperiment", Phase.INSTANTIATED, "after fmi2Instantiate")
         self.time = float(start_time)
 
+    def enter_initialization_mode(self):
+        self._require_phase("fmi2EnterInitializationMode", Phase.INSTANTIATED, "after fmi2Instantiate")
+        self.phase = Phase.INITIALIZATION_MODE
+
+    def terminate(self):
+        # Lenient: accepted in every phase (FMI 2.0 allows it only after initialization), since
+        # hosts terminate every instance when they clean up, initialized or not.
+        self.phase = Phase.TERMINATED
+
     def exit_initialization_mode(self):
+        self._require_phase("fmi2ExitInitializationMode", Phase.INITIALIZATION_MODE, "after fmi2EnterInitializationMode")
+        self.phase = Phase.STEP_MODE
         try:
             self._check_parameters_finite()
             self._build()
@@ -449,23 +516,91 @@ class SpaceRobotSlave(Fmi2Slave):
         """Called after an FMU state was restored and the model rebuilt."""
 
     # ------------------------------------------------------------------ FMU state
+    def _state_spec(self):
+        """(name -> fmus.fmu_state.Field of every field of this FMU's state, interface digest);
+        fixed once the variables are registered, so computed once."""
+        if self._state_spec_cache is None:
+            spec = {name: Field((self._parameter_types[name],), finite=False)   # (finite: _check_state_fields)
+                    for name in self._parameters}
+            spec["time"] = Field(("float64",))
+            spec["phase"] = Field(("str",))
+            spec["_initialized"] = Field(("bool",))
+            spec["_failed"] = Field(("str", "none"))
+            spec["u"] = Field(("float64",), fixed_shape(self.u.shape), finite=False)   # refused where used
+            for name, field in self.state_attributes.items():
+                if field.shape is fmu_state.CURRENT:
+                    field = Field(field.types, fixed_shape(getattr(self, name).shape), field.finite)
+                spec[name] = field
+            variables = [(vr, v.name, type(v).__name__, v.causality.name, getattr(v.variability, "name", ""))
+                         for vr, v in sorted(self.vars.items())]
+            self._state_spec_cache = (spec, fmu_state.interface_digest(type(self).__name__, variables, spec))
+        return self._state_spec_cache
+
+    def _state_value(self, name: str):
+        """The value of state field `name` now (a hook: SlowController sizes its state)."""
+        return getattr(self, name)
+
+    def _resize_state_arrays(self, fields) -> None:
+        """Before arrays are restored in place: give the arrays whose size follows a parameter the
+        size `fields` needs (a hook: SlowController); the compiled kernels bound to them are
+        dropped first, and `_build` binds them again."""
+
     def _get_fmu_state(self):
-        state = {name: getattr(self, name) for name in self._parameters}
-        for name in tuple(self.state_attributes) + ("time", "_failed", "_initialized", "u"):
-            state[name] = getattr(self, name, None)
-        return copy.deepcopy(state)
+        spec, digest = self._state_spec()
+        fields = {}
+        for name in spec:
+            value = self.phase.value if name == "phase" else self._state_value(name)
+            fields[name] = np.array(value) if isinstance(value, np.ndarray) else value     # a copy
+        return FmuState(type(self).__name__, digest, fields)
 
     def _set_fmu_state(self, state):
-        if isinstance(state, _InvalidState):
-            self.log(f"{self.instance_name}: fmi2SetFMUstate: {state.reason}", Fmi2Status.error)
-            raise ValueError(state.reason)
-        for name, value in copy.deepcopy(state).items():
-            current = getattr(self, name, None)
-            if (isinstance(current, np.ndarray) and isinstance(value, np.ndarray)
-                    and current.shape == value.shape and current.dtype == value.dtype):
-                current[...] = value        # in place: kernels hold pointers to these arrays
+        """Restore `state` (what _get_fmu_state or _fmu_state_from_bytes returned) after checking
+        every field against this instance; a state that does not fit is refused with an error
+        naming the field (CallRefused: fmi2Fatal, the only refusal pythonfmu offers here), and the
+        instance is left exactly as it was."""
+        spec, digest = self._state_spec()
+        try:
+            fields = fmu_state.validate(state, type(self).__name__, digest, spec)
+            self._check_state_fields(fields)
+        except StateError as exc:
+            self._refuse(f"fmi2SetFMUstate refused, the instance is unchanged: {exc}")
+        previous = self._get_fmu_state().fields
+        try:
+            self._apply_state(fields)
+        except Exception as exc:        # the state's parameters build no model (a crafted state)
+            self._apply_state(previous)
+            self._refuse(f"fmi2SetFMUstate refused, the instance is unchanged: the state's parameters are invalid: "
+                         f"{self._fmu_parameter_message(exc)}")
+
+    def _check_state_fields(self, fields) -> None:
+        """What the field types alone do not say: a known phase, consistent with `_initialized`;
+        finite Real parameters once initialized (before, exitInitializationMode refuses them)."""
+        try:
+            phase = Phase(fields["phase"])
+        except ValueError:
+            raise StateError(f"field phase: {fields['phase']!r}, not one of "
+                             f"{', '.join(p.value for p in Phase)}") from None
+        if fields["_initialized"] and phase in _PARAMETER_PHASES:
+            raise StateError(f"field _initialized: true in {phase.value}")
+        if fields["_initialized"]:
+            for name in self._parameters:
+                v = fields[name]
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise StateError(f"field {name}: {v!r}, must be finite (initialized FMU)")
+
+    def _apply_state(self, fields) -> None:
+        spec, _ = self._state_spec()
+        for name in self._parameters:
+            setattr(self, name, fields[name])
+        self.phase = Phase(fields["phase"])
+        self._resize_state_arrays(fields)
+        for name in spec:
+            if name == "phase":
+                continue
+            if spec[name].shape is None:
+                setattr(self, name, fields[name])
             else:
-                setattr(self, name, value)
+                getattr(self, name)[...] = fields[name]      # in place: kernels hold pointers to these arrays
         self._nonfinite_inputs = {i for i in range(len(self._inputs)) if not math.isfinite(self.u[i])}
         if self._initialized:
             self._build()       # derived objects follow the restored parameters
@@ -476,19 +611,23 @@ class SpaceRobotSlave(Fmi2Slave):
         self._preview_valid = False
         self._outputs_dirty = True
 
-    @staticmethod
-    def _fmu_state_to_bytes(state) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
-
-    @staticmethod
-    def _fmu_state_from_bytes(state: bytes):
+    # pythonfmu calls these two on the class, where an exception could not be made memory-safe
+    # (there is no instance to give the handler its references): they never raise.
+    @classmethod
+    def _fmu_state_to_bytes(cls, state) -> bytes:
         try:
-            value = pickle.loads(state)
+            return fmu_state.encode(state)
+        except Exception:           # not a state of ours: bytes that deserialize to a refusal
+            return b""
+
+    @classmethod
+    def _fmu_state_from_bytes(cls, state: bytes):
+        try:
+            return fmu_state.decode(state)
+        except StateError as exc:
+            return FmuState.invalid(str(exc))
         except Exception as exc:
-            return _InvalidState(f"not a serialized FMU state of this FMU ({type(exc).__name__}: {exc})")
-        if not isinstance(value, dict):
-            return _InvalidState(f"not a serialized FMU state of this FMU (a {type(value).__name__})")
-        return value
+            return FmuState.invalid(f"not a readable FMU state ({type(exc).__name__}: {exc})")
 
 
 # The entry points SpaceRobotSlave inherits from Fmi2Slave (get_integer, set_boolean, ...) and

@@ -1,4 +1,4 @@
-"""Build our FMUs from the sources (always anew, so a built FMU is never stale).
+"""Build our FMUs from the sources, reproducibly.
 
 Each FMU is self-contained: it bundles the pure model code it needs under a package name
 unique to that FMU (`srfmu_<modelname>`), because pythonfmu runs every FMU of a process in one
@@ -14,10 +14,25 @@ found on the machine (plant/native.py: $CC, cc, gcc or clang) and travel inside 
 the bundled package that loads them, with `native_build.json` saying what was built. Without a
 compiler the build says so in one line and the FMUs carry the numpy path only (their
 `compiled_kernels` parameter then starts false).
+
+Reproducible (`make_reproducible`): the same sources, compiler and options give the same bytes.
+pythonfmu writes a random GUID (uuid1), the generation time and the zip members in directory
+order with their file times; we rewrite the FMU with the members sorted, fixed timestamps and
+permissions (fmus/build_cache.py), no generationDateAndTime (optional in FMI 2.0; the time of
+SOURCE_DATE_EPOCH when that is set) and a GUID derived from the content: a hash of every
+member (bundled sources, compiled kernels, native_build.json with compiler and flags, the
+model description with its interface) with the GUID left out. gcc's output does not depend on
+the folder it builds in (no -g; the symbol table holds the source's base name only).
+
+`input_key` is what an FMU depends on, for the build cache (orchestrator/runs.py `build`): the
+files it bundles, the kernels' sources and headers, the compiler and flags, the options, this
+builder, pythonfmu's files and the versions that shape the model description.
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
+import os
 import re
 import shutil
 import sys
@@ -26,6 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
+from fmus import build_cache
 from fmus.pythonfmu_compat import LAUNCHER_GUARD
 
 REPO = Path(__file__).resolve().parent.parent
@@ -36,7 +52,7 @@ _IMPORT_PLAIN = re.compile(r"^\s*import\s+(plant|controllers|fmus)\b", re.MULTIL
 
 
 # The base class and its helpers, bundled into every FMU.
-FMU_SUPPORT = ("base", "model_description", "pythonfmu_compat")
+FMU_SUPPORT = ("base", "fmu_state", "model_description", "pythonfmu_compat")
 
 
 @dataclass(frozen=True)
@@ -115,10 +131,19 @@ def rewrite_imports(source: str, package: str, origin: str = "") -> str:
     return _IMPORT_FROM.sub(lambda m: f"{m.group(1)}from {package}.{m.group(2)}{m.group(3)}", source)
 
 
+def package_files(src: Path) -> List[Path]:
+    """The files of a package that an FMU bundles (C sources and headers: for the record)."""
+    return [path for path in sorted(src.rglob("*.py")) + sorted(src.rglob("*.c")) + sorted(src.rglob("*.h"))
+            if "__pycache__" not in path.parts]
+
+
+def support_files(spec: FmuSpec, repo: Path = REPO) -> List[Path]:
+    """The modules of fmus/ that an FMU bundles."""
+    return [repo / "fmus" / f"{module}.py" for module in FMU_SUPPORT + (spec.module,)]
+
+
 def _copy_package(src: Path, dst: Path, package: str):
-    for path in sorted(src.rglob("*.py")) + sorted(src.rglob("*.c")) + sorted(src.rglob("*.h")):  # C: for the record
-        if "__pycache__" in path.parts:
-            continue
+    for path in package_files(src):
         target = dst / path.relative_to(src)
         target.parent.mkdir(parents=True, exist_ok=True)
         text = path.read_text()
@@ -138,9 +163,8 @@ def stage(spec: FmuSpec, staging: Path, kernels: Optional[Kernels] = None) -> Pa
     fmus_dir = root / "fmus"
     fmus_dir.mkdir()
     (fmus_dir / "__init__.py").write_text("")
-    for module in FMU_SUPPORT + (spec.module,):
-        src = REPO / "fmus" / f"{module}.py"
-        (fmus_dir / f"{module}.py").write_text(rewrite_imports(src.read_text(), package, str(src)))
+    for src in support_files(spec):
+        (fmus_dir / src.name).write_text(rewrite_imports(src.read_text(), package, str(src)))
     (kernels or Kernels({}, None, "built without compiled kernels")).install(spec, root)
     launcher = staging / f"{spec.model_name}.py"
     launcher.write_text(
@@ -151,6 +175,81 @@ def stage(spec: FmuSpec, staging: Path, kernels: Optional[Kernels] = None) -> Pa
         + LAUNCHER_GUARD
     )
     return launcher
+
+
+def toolchain(compile_kernels: bool = True) -> dict:
+    """What compiles the kernels (or that nothing does), as it goes into an FMU's input key."""
+    from plant import native
+    if not compile_kernels:
+        return {"compile": False}
+    cc = native.find_compiler()
+    return {"compile": True, "cc": cc, "version": native.compiler_version(cc) if cc else None,
+            "CC": os.environ.get("CC"), "cflags": list(native.CFLAGS), "libs": list(native.LIBS),
+            "platform": native.platform_tag()}
+
+
+def _pythonfmu_files() -> List[Path]:
+    import pythonfmu
+    here = Path(pythonfmu.__file__).parent
+    return sorted(here.glob("*.py")) + sorted(p for p in (here / "resources" / "binaries").rglob("*") if p.is_file())
+
+
+def input_key(spec: FmuSpec, tools: dict, repo: Path = REPO) -> str:
+    """A hash of everything the FMU of `spec` is made from (files named relative to `repo`, so
+    two checkouts of the same sources give the same key). `tools` is `toolchain(...)`."""
+    from importlib.metadata import version
+    import zlib
+    from plant import native
+    files = [f for name in spec.packages if (repo / name).is_dir() for f in package_files(repo / name)]
+    files += support_files(spec, repo) + [repo / "fmus" / "build.py", repo / "fmus" / "build_cache.py"]
+    for package in spec.kernels:                 # the kernels it compiles, with the headers they include
+        source = repo / package / "kernel.c"
+        files += [source] + [h for h in native.local_includes(source) if h.is_file()]
+    return build_cache.digest(
+        {"spec": [spec.model_name, spec.module, spec.class_name, list(spec.packages), list(spec.kernels)],
+         "tools": tools, "python": sys.version, "numpy": version("numpy"), "scipy": version("scipy"),
+         "pythonfmu": version("pythonfmu"), "zlib": zlib.ZLIB_RUNTIME_VERSION,
+         "SOURCE_DATE_EPOCH": os.environ.get("SOURCE_DATE_EPOCH")},
+        build_cache.files_digest(repo, sorted(set(f.resolve() for f in files))),
+        build_cache.files_digest(_pythonfmu_files()[0].parent, _pythonfmu_files()))
+
+
+_GUID = re.compile(rb'(<fmiModelDescription\b[^>]*?\sguid=")([^"]*)(")', re.S)
+_GENERATED = re.compile(rb'\sgenerationDateAndTime="[^"]*"')
+
+
+def content_guid(members) -> str:
+    """The GUID of an FMU with these members: a hash of every name and content, the model
+    description's GUID and generation time left out, shaped as a name-based UUID."""
+    import uuid
+    h = hashlib.sha256()
+    for name, data, _ in members:
+        if name == "modelDescription.xml":
+            data = _GENERATED.sub(b"", _GUID.sub(rb"\g<1>\g<3>", data, count=1))
+        h.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
+    return str(uuid.UUID(bytes=h.digest()[:16], version=5))
+
+
+def make_reproducible(path: Path) -> str:
+    """Rewrite the FMU pythonfmu built: members sorted, fixed timestamps and permissions, no
+    generation time (SOURCE_DATE_EPOCH's if set), the content-derived GUID. Returns the GUID."""
+    members = sorted(build_cache.read_members(path))
+    if sum(name == "modelDescription.xml" for name, _, _ in members) != 1:
+        raise SystemExit(f"{path}: expected one modelDescription.xml")
+    guid = content_guid(members)
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    stamp = (b' generationDateAndTime="' + "{:04d}-{:02d}-{:02d}T{:02d}:{:02d}:{:02d}Z".format(
+        *build_cache.zip_date_time()).encode() + b'"') if epoch else b""
+    out = []
+    for name, data, compress in members:
+        if name == "modelDescription.xml":
+            data, n = _GUID.subn(rb"\g<1>" + guid.encode() + rb"\g<3>", data, count=1)
+            if n != 1:
+                raise SystemExit(f"{path}: no guid in modelDescription.xml")
+            data = _GENERATED.sub(stamp, data, count=1)
+        out.append((name, data, compress))
+    build_cache.write_zip(path, out)
+    return guid
 
 
 def build_fmu(spec: FmuSpec, out_dir: Path = DEFAULT_OUT, kernels: Optional[Kernels] = None) -> Path:
@@ -167,6 +266,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path = DEFAULT_OUT, kernels: Optional[Kern
             target.unlink()
         path = FmuBuilder.build_FMU(launcher, dest=out_dir, project_files=[package_dir],
                                     canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+        make_reproducible(Path(path))
         # The staged modules must not linger in this process: the next build or a test may
         # load the same FMU from its .fmu through the C wrapper.
         for name in list(sys.modules):

@@ -31,7 +31,7 @@ CHATTER_MIN = 1.0       # N m: the smallest change that counts (the dead band is
 class DeadZoneActuator(SpaceRobotSlave):
     description = "Joint actuators with dead zone (Eq. 21); base channel without"
     N_Q = len(table1.MODES) + 1
-    state_attributes = ()
+    state_attributes = {}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

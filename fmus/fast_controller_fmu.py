@@ -13,7 +13,9 @@ one (`compiled_kernels`), else in numpy.
 When initialization ends the FMU also computes the largest communication step its own sampled
 fast subsystem tolerates with this gain (FastController.largest_stable_step), and the first
 doStep with a longer step logs a warning naming both: a host that picks a step the design
-cannot hold hears it from the FMU (the whole loop's limit can be lower still).
+cannot hold hears it from the FMU (the whole loop's limit can be lower still). Once per
+instance and step size: steps within a relative STEP_TOLERANCE of one already warned about
+are the same step (libcosim and fmpy jitter the step by an ulp or so).
 """
 from __future__ import annotations
 
@@ -23,14 +25,19 @@ from pythonfmu.enums import Fmi2Status
 from controllers import compiled
 from controllers.lqr import FastController as FastControllerModel, FastControllerParameters, fast_table
 from fmus.base import SpaceRobotSlave, StepFailure
+from fmus.fmu_state import ARRAY, INT, Field
 from plant import table1
 from plant.parameters import StateLayout
+
+STEP_TOLERANCE = 1e-9       # relative: steps this close to a warned one are not warned about again
 
 
 class FastController(SpaceRobotSlave):
     description = "LQR on the singular-perturbation fast subsystem (Eqs. 55-58)"
     MODES = table1.MODES
-    state_attributes = ("_gain_state",)
+    # the gain in force and its schedule (controllers/lqr.py gain_state), the step limit
+    state_attributes = {"_gain_K": ARRAY, "_gain_next": Field(("float64",), finite=False), "_gain_count": INT,
+                        "_step_limit": Field(("float64",), finite=False)}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -38,10 +45,12 @@ class FastController(SpaceRobotSlave):
         n1 = lay.n_q
         self.u = np.zeros(2 * lay.n + n1)
         self.out = np.zeros(n1)
-        self._gain_state = None
+        self._gain_K = np.zeros((n1, 2 * (lay.n - n1)))     # (updated in place)
+        self._gain_next, self._gain_count = float("inf"), 0
         self._kernel = None
         self._step_limit = float("inf")
         self._checked_step = None
+        self._warned_steps = []         # the too-large steps warned about (per instance, not state)
         self.register_table(fast_table(self.MODES))
         self.register_table(compiled.kernel_switch("tau_f"))
         names = lay.names()
@@ -64,7 +73,7 @@ class FastController(SpaceRobotSlave):
             self._kernel = self._compiled.bind(self.u, self.out)
 
     def _after_restore(self):
-        self.controller.restore_gain_state(self._gain_state)     # the scheduled gain too
+        self.controller.restore_gain_state((self._gain_K, self._gain_next, self._gain_count))   # the scheduled gain too
         self._gain_changed()
 
     def _gain_changed(self):
@@ -72,7 +81,7 @@ class FastController(SpaceRobotSlave):
             self._compiled.set_gain(self.controller.K)
 
     def _reset_state(self):
-        self._gain_state = self.controller.gain_state()
+        self._save_gain_state()
         self._step_limit = self.controller.largest_stable_step()
         self._checked_step = None
 
@@ -90,7 +99,8 @@ class FastController(SpaceRobotSlave):
     def _step(self, t, h):
         if h != self._checked_step:
             self._checked_step = h
-            if h > self._step_limit:
+            if h > self._step_limit and not any(abs(h - w) <= STEP_TOLERANCE * w for w in self._warned_steps):
+                self._warned_steps.append(h)
                 design = self.controller.params.design
                 self.log(f"{self.instance_name}: communication step {h:g} s at t={t:g} is beyond {self._step_limit:.3g} s, "
                          f"the largest step the {design} LQR's fast subsystem tolerates when its output is held "
@@ -100,4 +110,10 @@ class FastController(SpaceRobotSlave):
         if self.controller.maybe_reschedule(t + h, self.u[: self.layout.n_q]):
             self._gain_changed()
             self._outputs_dirty = True
-            self._gain_state = self.controller.gain_state()
+            self._save_gain_state()
+
+    def _save_gain_state(self):
+        K, self._gain_next, self._gain_count = self.controller.gain_state()
+        if K.shape != self._gain_K.shape:
+            raise RuntimeError(f"gain of shape {K.shape}, the FMU state holds {self._gain_K.shape}")
+        self._gain_K[...] = K

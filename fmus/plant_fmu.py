@@ -15,6 +15,7 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from fmus.base import SpaceRobotSlave, StepFailure
+from fmus.fmu_state import ARRAY
 from plant import compiled, table1
 from plant.parameters import StateLayout
 from plant.setup import DIVERGENCE_LIMIT, build_plant, plant_fmu_table
@@ -25,7 +26,7 @@ class SpaceRobotPlant(SpaceRobotSlave):
 
     description = "Planar free-floating space robot, elastic base, flexible links (assumed modes)"
     MODES = table1.MODES                       # structure: fixed when the FMU is built
-    state_attributes = ("y",)
+    state_attributes = {"y": ARRAY}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -58,9 +59,8 @@ class SpaceRobotPlant(SpaceRobotSlave):
         kernel = self.integrator.kernel
         if self.compiled_kernels and kernel is None:
             self.log(f"{self.instance_name}: {self.integrator.kernel_note}", Fmi2Status.warning)
-        self._kernel = None if kernel is None else (
-            kernel._rk4_step, kernel._sp, self.y.ctypes.data, self.u.ctypes.data, self._bound.ctypes.data,
-            self._scratch.ctypes.data)
+        # sizes, dtypes and contiguity checked once here: these arrays are never rebound or resized
+        self._kernel = None if kernel is None else kernel.bind_step(self.y, self.u, self._bound, self._scratch)
 
     def _reset_state(self):
         setup = self.parameter_fields()["setup"]      # (also when other parameters are invalid)

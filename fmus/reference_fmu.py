@@ -16,7 +16,7 @@ from plant import table1
 class Reference(SpaceRobotSlave):
     description = "Desired trajectory of base attitude and joint angles (Table 1 set-point or quintic)"
     N_Q = len(table1.MODES) + 1
-    state_attributes = ()
+    state_attributes = {}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -17,13 +17,16 @@ import numpy as np
 from controllers import compiled
 from controllers.dsc import SlowController as SlowControllerModel, SlowControllerParameters, slow_table
 from fmus.base import SpaceRobotSlave, StepFailure
+from fmus.fmu_state import BOOL, Field
 from plant import table1
 
 
 class SlowController(SpaceRobotSlave):
     description = "Dynamic surface control with adaptive fuzzy approximator (Eqs. 24-36)"
     MODES = table1.MODES
-    state_attributes = ("x", "_started")
+    # x = [v2d, W_hat, mu_hat]: n1 (n_rules + 2) entries (controllers/dsc.py n_state)
+    state_attributes = {"x": Field(("float64",), lambda f, n1=len(MODES) + 1: (n1 * (f["n_rules"] + 2),)),
+                        "_started": BOOL}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -58,6 +61,20 @@ class SlowController(SpaceRobotSlave):
         lib = self.compiled_library(compiled.library)
         self._kernel = None if lib is None else compiled.CompiledSlowController(self.controller, lib).bind(
             self.x, self.u, self.out, self._scratch)
+
+    def _state_value(self, name):
+        if name == "x":         # before the first build, x is not sized yet: its start value, zeros
+            n = self.N_Q * (self.n_rules + 2)
+            if self.x.shape != (n,):
+                return np.zeros(n)
+        return super()._state_value(name)
+
+    def _resize_state_arrays(self, fields):
+        n = self.N_Q * (fields["n_rules"] + 2)
+        if self.x.shape != (n,):
+            self._kernel = None         # bound to the old arrays; _build binds the new ones
+            self.x = np.zeros(n)
+            self._scratch = np.zeros(n)
 
     def _reset_state(self):
         self.x[:] = 0.0

@@ -3,7 +3,9 @@
 `CompiledPlant(model)` packs what `SpaceRobotModel` precomputes (the feature tensors T_fg as
 their structural nonzeros, the rotational inertias, stiffness and damping diagonals) into the
 kernel's `sr_plant` struct once; `accelerations`, `mass_and_velocity_terms` and `rk4` then
-cost one ctypes call each. `plant_kernel(model)` returns None when no compiled library is
+cost one ctypes call each. Every array's size, dtype and contiguity is checked before its
+pointer reaches the kernel (native.checked: a KernelArrayError naming the array, never a read
+or write past its end); `bind_step` checks the FMU's arrays once, as they are never resized. `plant_kernel(model)` returns None when no compiled library is
 available (plant/native.py says why), and callers use the numpy model.
 """
 from __future__ import annotations
@@ -87,27 +89,45 @@ class CompiledPlant:
 
     def accelerations(self, x, v, tau) -> np.ndarray:
         """x'' of Eq. 8 (as SpaceRobotModel.accelerations); a new array."""
+        N, chk = self.N, native.checked
         x = np.ascontiguousarray(x, dtype=float)
         v = np.ascontiguousarray(v, dtype=float)
         tau = np.ascontiguousarray(tau, dtype=float)
-        a = np.empty(self.N)
-        info = self._acc(self._sp, x.ctypes.data, v.ctypes.data, tau.ctypes.data, a.ctypes.data)
+        a = np.empty(N)
+        info = self._acc(self._sp, chk("x", x, N), chk("v", v, N), chk("tau", tau, self.model.layout.n_q),
+                         chk("a", a, N, True))
         if info:
             raise np.linalg.LinAlgError(f"mass matrix not positive definite (pivot {info}) at x={x!r}")
         return a
 
     def mass_and_velocity_terms(self, x, v):
+        N, chk = self.N, native.checked
         x = np.ascontiguousarray(x, dtype=float)
         v = np.ascontiguousarray(v, dtype=float)
-        M = np.empty((self.N, self.N))
-        c = np.empty(self.N)
-        self._mc(self._sp, x.ctypes.data, v.ctypes.data, M.ctypes.data, c.ctypes.data)
+        M = np.empty((N, N))
+        c = np.empty(N)
+        self._mc(self._sp, chk("x", x, N), chk("v", v, N), chk("M", M, N * N, True), chk("c", c, N, True))
         return M, c
 
     def rk4(self, y, tau, h: float, n_sub: int, out: np.ndarray) -> int:
         """n_sub RK4 substeps from y into `out` (contiguous float arrays, not aliased); 0, or the
         failing Cholesky pivot + 1."""
-        return self._rk4(self._sp, y.ctypes.data, tau.ctypes.data, h, n_sub, out.ctypes.data)
+        n, chk = 2 * self.N, native.checked
+        if out is y:
+            raise native.KernelArrayError("kernel arrays y and out: the same array (they may not alias)")
+        return self._rk4(self._sp, chk("y", y, n), chk("tau", tau, self.model.layout.n_q), h, n_sub,
+                         chk("out", out, n, True))
+
+    def bind_step(self, y, tau, bound, scratch):
+        """(sr_plant_step, struct, y, tau, bound, scratch pointers) for the FMU's fixed arrays,
+        each checked here (y and scratch 2N, written; tau n_q; bound 2N): the FMU's hot path
+        calls `step(sp, py, ptau, h, n_sub, pbound, pscratch)`, returning 0, the failing
+        Cholesky pivot + 1, or -(i + 1) for state i beyond its bound (kernel.c)."""
+        n, chk = 2 * self.N, native.checked
+        if scratch is y:
+            raise native.KernelArrayError("kernel arrays y and scratch: the same array (they may not alias)")
+        return (self._rk4_step, self._sp, chk("y", y, n, True), chk("tau", tau, self.model.layout.n_q),
+                chk("bound", bound, n), chk("scratch", scratch, n, True))
 
 
 def plant_kernel(model) -> Optional[CompiledPlant]:

@@ -30,6 +30,8 @@ import tempfile
 from pathlib import Path
 from typing import Dict, Optional, Tuple
 
+import numpy as np
+
 # -O2 without -ffast-math and without fused multiply-add: the kernels follow the numpy
 # reference term by term, and the result does not depend on the building machine's FPU.
 CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off", "-fvisibility=hidden")
@@ -171,6 +173,34 @@ def write_build_info(folder: Path, stem: str, compiler: Optional[str], reason: O
     info = {"kernel": stem, "platform": platform_tag(), "library": library_name(stem) if compiler else None,
             "compiler": compiler, "reason": reason, "cflags": list(CFLAGS)}
     (Path(folder) / BUILD_INFO).write_text(json.dumps(info, indent=1) + "\n")
+
+
+class KernelArrayError(ValueError):
+    """An array handed to a compiled kernel that is not what the kernel reads or writes."""
+
+
+_ndarray = np.ndarray
+_DTYPES = {"float64": np.dtype(np.float64), "intc": np.dtype(np.intc)}
+
+
+def checked(name: str, array, size: int, writable: bool = False, dtype: str = "float64") -> int:
+    """The data address of `array` for a C kernel that reads (or, `writable`, writes) `size`
+    elements of `dtype` there; KernelArrayError naming the array and both sizes if it is not a
+    C-contiguous numpy array of that dtype and size. A kernel never sees a pointer it would read
+    or write past (every pointer handed to kernel.c goes through this)."""
+    if type(array) is not _ndarray and not isinstance(array, _ndarray):
+        raise KernelArrayError(f"kernel array {name}: a {type(array).__name__}, expected a numpy {dtype} array "
+                               f"of {size} elements")
+    if array.dtype != _DTYPES[dtype]:
+        raise KernelArrayError(f"kernel array {name}: dtype {array.dtype}, expected {dtype} ({size} elements)")
+    if array.size != size:
+        raise KernelArrayError(f"kernel array {name}: {array.size} elements {array.shape}, the kernel "
+                               f"{'writes' if writable else 'reads'} {size}")
+    if not array.flags.c_contiguous:
+        raise KernelArrayError(f"kernel array {name}: not C-contiguous (strides {array.strides})")
+    if writable and not array.flags.writeable:
+        raise KernelArrayError(f"kernel array {name}: read-only, the kernel writes it")
+    return array.ctypes.data
 
 
 def pointer(array) -> ctypes.c_void_p:
