@@ -8,6 +8,16 @@ Markers (pyproject.toml, --strict-markers): `fmu` (uses built FMUs; set automati
 test that uses `fmu_dir`), `cosim` (runs whole co-simulations; set for every test that uses
 `ssp_dir`), `slow` (takes more than ~10 s on its own). `-m "not slow"` gives a quick run.
 RuntimeWarning is an error (pyproject.toml) unless a test expects it (pytest.warns).
+
+Requirements (what the product promises: the compiled kernels, the external hosts and tools).
+A test that cannot run here skips with the missing requirement as its reason. Under
+`--require-all` (what .ci/run passes) or with CI=true in the environment (CI sets it), every
+such skip is a FAILURE with that reason instead (SPACEROBOT_KERNELS=numpy too: test_kernels.py
+then skips, naming the switch):
+CI stays green only if everything the docs claim was actually tried. Locally the default is
+lenient; SPACEROBOT_ALLOW_SKIPS=1 is the explicit opt-out under CI=true (not under
+--require-all). The terminal summary says which mode ran and what was skipped.
+A skip that is not a missing requirement (none today) starts its reason with "not applicable:".
 """
 import os
 import sys
@@ -22,6 +32,67 @@ import pytest  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+
+NOT_APPLICABLE = "not applicable:"
+
+
+def pytest_addoption(parser):
+    parser.addoption("--require-all", action="store_true", default=False,
+                     help="a skip for a missing requirement (compiled kernel, external host or tool, "
+                          "extra) is a failure (CI)")
+
+
+def _requirement_mode(config):
+    """(strict, why) from the option and the environment."""
+    if config.getoption("--require-all"):
+        return True, "--require-all"
+    if os.environ.get("CI", "").lower() in ("true", "1", "yes"):
+        if os.environ.get("SPACEROBOT_ALLOW_SKIPS") == "1":
+            return False, "CI=true but SPACEROBOT_ALLOW_SKIPS=1"
+        return True, "CI=true"
+    return False, "local run (no --require-all, CI unset)"
+
+
+def pytest_configure(config):
+    config._requirements = _requirement_mode(config)
+    config._requirement_skips = []
+
+
+def _skip_reason(rep):
+    lr = rep.longrepr
+    if isinstance(lr, tuple) and len(lr) == 3:
+        return str(lr[2]).removeprefix("Skipped: ")
+    return str(lr)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    if not rep.skipped or hasattr(rep, "wasxfail"):
+        return
+    reason = _skip_reason(rep)
+    if reason.startswith(NOT_APPLICABLE):
+        return
+    strict, why = item.config._requirements
+    item.config._requirement_skips.append((item.nodeid, reason))
+    if strict:
+        rep.outcome = "failed"
+        rep.longrepr = f"missing requirement ({why} makes it a failure): {reason}"
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    strict, why = config._requirements
+    skips = config._requirement_skips
+    if strict:
+        line = f"requirements: enforced ({why}); {len(skips)} test(s) failed for a missing requirement"
+    else:
+        line = (f"requirements: NOT enforced ({why}); {len(skips)} test(s) skipped for a missing requirement, "
+                "which CI (--require-all) fails")
+    terminalreporter.write_line(line, red=bool(skips), yellow=not strict and not skips, bold=True)
+    for nodeid, reason in sorted(set(skips))[:20]:
+        terminalreporter.write_line(f"  {nodeid}: {reason}")
 
 
 @pytest.fixture(scope="session")

@@ -144,8 +144,8 @@ def _needed_libraries(path: Path):
     return sorted(line.split("[")[1].split("]")[0] for line in text.splitlines() if "(NEEDED)" in line)
 
 
-@pytest.mark.skipif(shutil.which("readelf") is None or not sys.platform.startswith("linux"),
-                    reason="readelf (binutils) on Linux")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="not applicable: ELF libraries on Linux only")
+@pytest.mark.skipif(shutil.which("readelf") is None, reason="readelf not installed (binutils)")
 def test_libraries_need_only_libc_and_libm(fmu_dir, tmp_path):
     """The kernels inside the FMUs depend on nothing but the C library and libm."""
     import zipfile

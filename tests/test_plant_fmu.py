@@ -4,6 +4,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +17,8 @@ from tests.fmu_runner import open_fmu
 
 NAMES = ["q0", "q1", "q2", "xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi"]
 STATE = NAMES + ["d" + n for n in NAMES]
+# against solve_ivp over 2 s: 4x the measured error (test_matches_pure_model_over_2s)
+POS_TOL, VEL_TOL = 2.5e-10, 1.25e-7
 
 
 @pytest.fixture(scope="module")
@@ -81,11 +84,16 @@ def test_model_description(plant_fmu):
         assert float(by_name[name].start) == pytest.approx(value, rel=1e-15), name
 
 
-@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+@pytest.mark.parametrize("compiled", [True, pytest.param(False, marks=pytest.mark.slow)], ids=["compiled", "numpy"])
 def test_matches_pure_model_over_2s(plant_fmu, compiled):
-    """Positions within 1e-6 (rad, m), velocities within 1e-4 (rad/s, m/s) of the pure model
-    at every 1 ms point over 2 s, the input a smooth torque sampled at 1 ms (issue 2), on both
-    paths the FMU carries (the compiled kernel and the numpy reference)."""
+    """Positions within 2.5e-10 (rad, m), velocities within 1.25e-7 (rad/s, m/s) of the pure
+    model at every 1 ms point over 2 s, the input a smooth torque sampled at 1 ms (issue 2), on
+    both paths the FMU carries (the compiled kernel and the numpy reference).
+
+    Tolerance: measured 5.95e-11 / 3.08e-8 (both paths, plant/integrator.py's table) times a
+    margin of 4 for another platform's libm and solve_ivp's own error. The error is RK4's
+    truncation error, which scales as the substep^4: a substep fraction 2x the default gives
+    9.7e-10 / 5.0e-7 (16x) and 4x gives 1.0e-8 / 5.3e-6, both of which this test fails."""
     model = SpaceRobotModel()
     h, T = 1e-3, 2.0
     out, taus = run_fmu(plant_fmu, T, h, smooth_torque, parameters={"compiled_kernels": compiled})
@@ -93,7 +101,7 @@ def test_matches_pure_model_over_2s(plant_fmu, compiled):
     pos_err = np.max(np.abs(out[:, :8] - ref[:, :8]))
     vel_err = np.max(np.abs(out[:, 8:] - ref[:, 8:]))
     print(f"max position error {pos_err:.2e}, max velocity error {vel_err:.2e}")
-    assert pos_err < 1e-6 and vel_err < 1e-4
+    assert pos_err < POS_TOL and vel_err < VEL_TOL
     assert np.max(np.abs(ref[:, 8:])) > 0.1          # the plant really moved
 
 
@@ -132,15 +140,16 @@ def test_self_contained_in_fresh_process(plant_fmu, tmp_path):
     alone = tmp_path / "alone"
     alone.mkdir()
     shutil.copy(plant_fmu, alone / "SpaceRobotPlant.fmu")
+    repo = str(Path(__file__).resolve().parent.parent)
     script = textwrap.dedent("""
         import sys, fmpy
-        assert not any('work/main' in p and 'site-packages' not in p for p in sys.path), sys.path
+        assert not any(p.startswith(REPO) and 'site-packages' not in p for p in sys.path), sys.path
         r = fmpy.simulate_fmu('SpaceRobotPlant.fmu', stop_time=0.05, step_size=1e-3,
                               start_values={'tau1': 1.0}, output=['q1', 'dq1'])
         assert 'plant' not in sys.modules
         mods = sorted(m for m in sys.modules if m.startswith('srfmu_'))
         print(r[-1]['dq1'], mods[0])
-    """)
+    """).replace("REPO", repr(repo))
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     res = subprocess.run([sys.executable, "-I", "-c", script], cwd=alone, env=env, capture_output=True,
                          text=True, timeout=120)

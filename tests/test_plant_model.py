@@ -97,14 +97,16 @@ def test_rigid_coriolis_skew_symmetry(model):
         assert np.max(np.abs(S)) > 1e-3       # not trivially zero
 
 
-def test_energy_conserved_without_torque(model):
-    """tau = 0, no damping: T + U constant to 1e-8 relative over 10 s (DOP853, rtol 1e-12)."""
+@pytest.mark.parametrize("T", [1.0, pytest.param(10.0, marks=pytest.mark.slow)])
+def test_energy_conserved_without_torque(model, T):
+    """tau = 0, no damping: T + U constant to 1e-8 relative over 1 s (quick) and 10 s (slow)
+    (DOP853, rtol 1e-12)."""
     rng = np.random.default_rng(5)
     x, v = random_state(model, rng, scale_delta=0.01, scale_v=0.5)
     y0 = np.concatenate([x, v])
     tau = np.zeros(3)
-    sol = solve_ivp(model.rhs, (0, 10), y0, method="DOP853", rtol=1e-12, atol=1e-12, args=(tau,),
-                    dense_output=False, t_eval=np.linspace(0, 10, 21))
+    sol = solve_ivp(model.rhs, (0, T), y0, method="DOP853", rtol=1e-12, atol=1e-12, args=(tau,),
+                    dense_output=False, t_eval=np.linspace(0, T, 21))
     assert sol.success
     N = model.layout.n
     E = np.array([model.energy(y[:N], y[N:]) for y in sol.y.T])
@@ -113,16 +115,18 @@ def test_energy_conserved_without_torque(model):
     assert np.max(np.abs(sol.y[N:, -1])) > 0.01      # it really moved
 
 
-def test_angular_momentum(model):
+@pytest.mark.parametrize("T", [0.4, pytest.param(2.0, marks=pytest.mark.slow)])
+def test_angular_momentum(model, T):
     """About the centre of mass: conserved with tau0 = 0 and arbitrary joint torques; its
-    rate equals tau0 otherwise (no external force, only the base torque is external)."""
+    rate equals tau0 otherwise (no external force, only the base torque is external); over
+    0.4 s (quick) and 2 s (slow)."""
     rng = np.random.default_rng(6)
     x, v = random_state(model, rng, scale_delta=0.01, scale_v=0.5)
     y0 = np.concatenate([x, v])
     N = model.layout.n
     for tau in (np.array([0.0, 3.0, -2.0]), np.array([1.5, 3.0, -2.0])):
-        sol = solve_ivp(model.rhs, (0, 2), y0, method="DOP853", rtol=1e-12, atol=1e-12, args=(tau,),
-                        t_eval=np.linspace(0, 2, 11))
+        sol = solve_ivp(model.rhs, (0, T), y0, method="DOP853", rtol=1e-12, atol=1e-12, args=(tau,),
+                        t_eval=np.linspace(0, T, 11))
         H = np.array([model.angular_momentum(y[:N], y[N:]) for y in sol.y.T])
         expected = H[0] + tau[0] * sol.t
         # Integration error of the tight solver: ~1e-10 of the momentum scale.

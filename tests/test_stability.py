@@ -59,7 +59,9 @@ def test_bisection_brackets_the_crossing(name, alg):
     assert r["step"] == lo
     assert r["rho_below"] < 1.0 < r["rho_above"]
     assert hi / lo <= 1 + 2e-3 + 1e-12          # stable_step's default rtol
-    # recomputed independently (fresh components): the same numbers
+    # recomputed from fresh components (the same function: this checks that the cached limit
+    # carries no state between evaluations; the independent checks of the map are
+    # test_sampled_eigenvalue_tends_to_one_plus_h_lambda and the slow co-simulations below)
     assert st.spectral_radius(name, lo, alg) == pytest.approx(r["rho_below"], abs=1e-12)
     assert st.spectral_radius(name, hi, alg) == pytest.approx(r["rho_above"], abs=1e-12)
 
@@ -93,6 +95,14 @@ def test_sampled_eigenvalue_tends_to_one_plus_h_lambda():
     loop = st.SampledLoop(comps, h, GS)
     mu = np.linalg.eigvals(st.jacobian(loop.step, loop.equilibrium(), loop.scales()))
     assert np.min(mu.real) == pytest.approx(1 + h * lam, abs=1e-4)
+
+
+@pytest.mark.parametrize("name,want", [("paper_wAFA", 250e-6), ("practical_wAFA", 17.5e-3)])
+def test_fast_controller_step_limit_is_the_documented_one(name, want):
+    """docs/hosts.md: the FastController's own limit is 250 us (the paper's continuous LQR) and
+    17.5 ms (the practical discrete design); measured 249.6 us and 17.497 ms, within 0.5 % (the
+    bisection's rtol is 1e-3, the docs round to 3 digits)."""
+    assert st.pure_components(name).fast.largest_stable_step() == pytest.approx(want, rel=5e-3)
 
 
 def test_paper_default_step_is_stable_for_gauss_seidel_not_jacobi():
