@@ -70,14 +70,20 @@ class FmuDriver:
         return np.array(self.slave.getReal([self.vr[n] for n in (self.outputs if names is None else names)]))
 
     def free(self):
+        """fmi2Terminate, then fmi2FreeInstance (always). Our FMUs accept fmi2Terminate in every
+        phase, after any refusal (docs/robustness.md): a failing fmi2Terminate is reported, as an
+        AssertionError raised once the instance is freed, never swallowed."""
+        failure = None
         try:
             self.slave.terminate()
-        except Exception as exc:        # after a refused step terminate may fail: free anyway
-            self.messages.append((3, f"fmi2Terminate: {exc}"))
+        except Exception as exc:
+            failure = exc
         finally:
             self.slave.freeInstance()
             if self.own_unzip:
                 shutil.rmtree(self.unzip, ignore_errors=True)
+        if failure is not None:
+            raise AssertionError(f"fmi2Terminate failed: {failure}; the FMU's errors: {self.errors()[-5:]}")
 
 
 @contextmanager

@@ -14,7 +14,7 @@ from controllers.dsc import SlowController, SlowControllerParameters
 from controllers.lqr import FastController
 from controllers.reference import Reference, ReferenceParameters
 from plant import table1
-from tests.fmu_runner import open_fmu
+from tests.fmu_runner import FmuDriver, open_fmu
 
 REPO = Path(__file__).resolve().parent.parent
 ALL_FMUS = ["SpaceRobotPlant", "Reference", "SlowController", "FastController", "DeadZoneActuator"]
@@ -254,3 +254,47 @@ def test_controllers_design_on_the_plant_bound_in_the_scenario(ssp_dir, name):
                 for p, c in slow.items()}
         assert np.allclose(got, want["hub"], rtol=1e-10, atol=1e-10), (got, want["hub"])
         assert not np.allclose(got, want["paper"], rtol=1e-6, atol=1e-9)
+
+
+@KERNEL_PATHS
+def test_dead_zone_actuator_warns_once_when_a_torque_flips_every_step(fmu_dir, compiled):
+    """docs/hosts.md: when a channel's step-to-step change reverses its sign on 20 consecutive
+    steps, each change above 1 N m, the DeadZoneActuator warns once, naming the channel, the time
+    and the step. tau_c1 = +-20 N m alternating (tau1 = +-15 N m, changes of 30 N m): the 20th
+    reversal comes with the 21st step (the first change has no predecessor), so 20 steps are
+    silent and the 21st warns; later steps do not warn again. A streak broken after 19 reversals,
+    and changes of 0.9 N m (below the 1 N m that counts), never warn; tau0 and tau2 stay
+    constant and are never named."""
+    from fmus.dead_zone_fmu import CHATTER_MIN, CHATTER_STEPS
+    assert (CHATTER_STEPS, CHATTER_MIN) == (20, 1.0)          # the numbers docs/hosts.md states
+    h = 1e-4
+
+    def run(commands):
+        """tau_c1 = commands[k] during step k; the warnings, with the step they came at."""
+        f = FmuDriver(fmu_dir / "DeadZoneActuator.fmu")
+        try:
+            f.initialize({"compiled_kernels": compiled})
+            warnings = []
+            for k, tc in enumerate(commands):
+                f.set(["tau_c0", "tau_c1", "tau_c2"], [30.0, tc, -30.0])
+                f.get()                                          # what a master reads and sends on
+                before = len(f.messages)
+                f.slave.doStep(k * h, h)
+                warnings += [(k, m) for st, m in f.messages[before:] if st == 1]
+            assert not f.errors(), f.errors()
+            return warnings
+        finally:
+            f.free()
+
+    flip = [20.0 if k % 2 == 0 else -20.0 for k in range(40)]
+    assert run(flip[:20]) == []
+    warned = run(flip)
+    assert len(warned) == 1, warned
+    k, text = warned[0]
+    assert k == 20, warned
+    assert text.startswith("instance: tau1 flips every communication step (20 steps in a row, last change 30 N m, "
+                           f"t={20 * h:g}): the sampled loop is unstable at step {h:g} s"), text
+    broken = flip[:20] + [flip[19]] + flip[19:39]                # a repeat resets the count
+    assert run(broken) == []
+    small = [5.45 if k % 2 == 0 else 6.35 for k in range(40)]    # tau1 = 0.45 / 1.35 N m: changes 0.9 N m
+    assert run(small) == []

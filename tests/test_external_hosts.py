@@ -161,11 +161,17 @@ def test_libcosim_runs_the_shipped_ssp_like_our_jacobi_master(ssp_dir):
 @needs_libcosim
 def test_libcosim_diverging_loop_fails_cleanly(ssp_dir):
     """The paper's loop at 1 ms diverges: libcosim stops with the failing instance named, the
-    plant's error log names the coordinate and the time, and the host exits normally."""
+    plant's error log names the coordinate (beyond the 0.5 m bound) and the time (that of the
+    step libcosim could not complete), and the host exits normally."""
+    import re
     lc = run_libcosim(ssp_dir / "paper_wAFA.ssp", 1e-3, 100, record=["plant.q1"])
-    assert not lc["ok"] and "plant" in lc["error"], lc
+    assert not lc["ok"] and lc["error"].startswith("Simulation error: plant:"), lc
     assert 1 <= lc["steps"] < 100 and np.all(np.isfinite(lc["values"]))
-    assert "beyond the small-deflection bound" in lc["log"] or "diverged" in lc["log"], lc["log"][-2000:]
+    # the plant's error names the FMU, the coordinate and the time: the end of the refused step
+    found = re.findall(r"plant: (xi\d_\d|chi)=(\S+) m at t=(\S+): beyond the small-deflection bound", lc["log"])
+    assert len(found) == 1, lc["log"][-2000:]
+    coordinate, value, t = found[0]
+    assert float(t) == pytest.approx((lc["steps"] + 1) * 1e-3, abs=1e-12) and abs(float(value)) > 0.5, found
 
 
 @needs_libcosim
@@ -175,8 +181,9 @@ def test_libcosim_invalid_parameter_fails_cleanly(ssp_dir):
     from fmi2ExitInitializationMode, libcosim would abort: the exception leaves its thread
     pool and std::terminate kills the process; that is why our FMUs refuse by logging.)"""
     lc = run_libcosim(ssp_dir / "practical_wAFA.ssp", 1e-3, 5, record=["plant.q1"], overrides={"plant.l1": -1.0})
-    assert not lc["ok"] and "plant" in lc["error"] and lc["steps"] == 0, lc
-    assert "initialization rejected: l1=-1.0: must be > 0" in lc["log"], lc["log"][-2000:]
+    assert not lc["ok"] and lc["error"].startswith("Simulation error: plant:") and lc["steps"] == 0, lc
+    assert "plant: initialization rejected: l1=-1.0: must be > 0" in lc["log"], lc["log"][-2000:]
+    assert "plant: doStep refused (initialization rejected: l1=-1.0: must be > 0)" in lc["log"], lc["log"][-2000:]
 
 
 def test_external_extra_is_declared():
@@ -422,25 +429,29 @@ def run_ecos(ssp, step, n_steps, names, checks, parameter_set):
 @pytest.mark.parametrize("name", ["practical_wAFA", "practical_woAFA"])
 def test_ecos_runs_the_shipped_ssp_like_our_jacobi_master(ssp_dir, name):
     """The shipped SSP in Ecos (EcosSimulation(ssp_path), init(parameter_set=<scenario>)) at 1 ms
-    for 0.3 s: every parameter of the SSP is applied (read back), and the plant's states and the
-    torques the plant and the actuator receive equal our Jacobi master's to 1e-9 of each
-    variable's range (Ecos is Jacobi: every FMU steps, then outputs go to inputs; measured
-    equal to the last bit). Ecos reads a feedthrough FMU's outputs after its new inputs are set,
-    so what its inputs receive is the comparable quantity, not its outputs."""
+    for 0.3 s: every parameter binding of the SSP (all 10, read from the SSP itself) is applied
+    (read back from Ecos after init, typed), and the plant's states and the torques the plant
+    and the actuator receive equal our Jacobi master's bitwise (Ecos is Jacobi: every FMU
+    steps, then outputs go to inputs; the same FMUs on the same doubles, and Ecos's time
+    arithmetic gives the same step). Ecos reads a feedthrough FMU's outputs after its new inputs
+    are set, so what its inputs receive is the comparable quantity, not its outputs."""
+    import re
     h, T = 1e-3, 0.3
     n = int(round(T / h))
-    checks = {"plant::hub_inertia1": "real", "fast_controller::design": "integer", "fast_controller::R": "real",
-              "slow_controller::hub_inertia2": "real", "slow_controller::use_approximator": "bool"}
+    spec = scenarios.load(name, ssp_dir)
+    kinds = {bool: "bool", int: "integer", float: "real"}
+    bindings = {f"{inst}::{var}": value for inst, values in spec.parameters.items() for var, value in values.items()}
+    with zipfile.ZipFile(ssp_dir / f"{name}.ssp") as z:
+        assert len(bindings) == len(re.findall(r"<ssv:Parameter ", z.read("SystemStructure.ssd").decode())) == 10
+    checks = {k: kinds[type(v)] for k, v in bindings.items()}
     ec = run_ecos(ssp_dir / f"{name}.ssp", h, n, [e for e, _ in ECOS_COMPARED], checks, name)
-    assert ec["checks"] == {"plant::hub_inertia1": 0.05, "fast_controller::design": 1, "fast_controller::R": 30.0,
-                            "slow_controller::hub_inertia2": 0.05,
-                            "slow_controller::use_approximator": name.endswith("_wAFA")}, ec["checks"]
-    ours = CoSimulation(scenarios.load(name, ssp_dir), h, T, algorithm="jacobi", record=[r for _, r in ECOS_COMPARED],
+    assert ec["checks"] == bindings, ec["checks"]
+    assert all(type(ec["checks"][k]) is type(v) for k, v in bindings.items()), ec["checks"]
+    ours = CoSimulation(spec, h, T, algorithm="jacobi", record=[r for _, r in ECOS_COMPARED],
                         quiet=True).run().values[1:]
     got = np.array(ec["values"])
-    scale = np.maximum(np.abs(ours).max(axis=0), 1e-300)
-    rel = np.abs(got - ours).max(axis=0) / scale
-    assert np.all(rel < 1e-9), dict(zip([r for _, r in ECOS_COMPARED], rel))
+    assert got.shape == ours.shape == (n, len(ECOS_COMPARED))
+    assert np.array_equal(got, ours), {r: float(d) for (_, r), d in zip(ECOS_COMPARED, np.abs(got - ours).max(axis=0))}
     assert np.ptp(ours[:, :3], axis=0).max() > 0.01
 
 
@@ -551,3 +562,57 @@ def test_fmpy_simulate_ssp_does_what_the_docs_say(ssp_dir):
     assert kick > 500.0                                                    # the first-step kick
     assert max(np.max(np.abs(ours[name])) for name in torques) < 100.0
     assert 0.05 < np.max(np.abs(r["plant.q1"] - ours["plant.q1"][1:])) < 0.5
+
+
+def test_fmpy_simulate_ssp_applies_no_binding_without_a_parameter_set(ssp_dir):
+    """docs/hosts.md: without `parameter_set` fmpy's simulate_ssp applies none of the SSP's
+    bindings (it never reads the components' ParameterBindings), so practical_woAFA runs the
+    paper's plant with the continuous LQR at 1 ms, which the plant refuses within steps
+    (fmi2Discard, fmpy raises); with the bindings passed (hosts.fmpy_parameter_set) the same
+    call runs (test_fmpy_simulate_ssp_does_what_the_docs_say)."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.ssp.simulation import simulate_ssp
+    with pytest.raises(FMICallException) as info:
+        simulate_ssp(str(ssp_dir / "practical_woAFA.ssp"), stop_time=0.3, step_size=1e-3)
+    assert info.value.status == 2                                       # fmi2Discard
+
+
+def test_fmpy_simulate_ssp_applies_an_ssd_boolean_false_as_true(ssp_dir):
+    """docs/hosts.md: fmpy reads an SSD's `<ssv:Boolean value="false"/>` as the string 'false'
+    and sets a Boolean to `value != 0.0`, i.e. True. Here: fmpy's own reading of
+    practical_woAFA's binding use_approximator = false, passed in the parameter set, gives
+    exactly the run with True, and not the one with False (0.15 mrad apart in q1 over 0.05 s)."""
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+    ssp = ssp_dir / "practical_woAFA.ssp"
+    slow = next(c for c in read_ssd(str(ssp)).system.elements if c.name == "slow_controller")
+    read = [p for b in slow.parameterBindings for pv in b.parameterValues for p in pv.parameters
+            if p.name == "use_approximator"]
+    assert [(p.type, p.value) for p in read] == [("Boolean", "false")]      # a string, as fmpy reads it
+    base = hosts.fmpy_parameter_set(ssp)
+
+    def q1_with(value):
+        ps = ParameterSet(name=base.name, parameters=[
+            Parameter(name=p.name, type=p.type, value=value if p.name == "slow_controller.use_approximator" else p.value)
+            for p in base.parameters])
+        return simulate_ssp(str(ssp), stop_time=0.05, step_size=1e-3, parameter_set=ps)["plant.q1"]
+    as_read, true, false = q1_with(read[0].value), q1_with(True), q1_with(False)
+    assert np.array_equal(as_read, true)
+    assert np.abs(true - false).max() > 1e-5
+
+
+def test_fmpy_simulate_ssp_shows_no_fmu_message(ssp_dir, capfd):
+    """docs/hosts.md: simulate_ssp instantiates without logging and never turns debug logging
+    on, so the FMUs' messages never appear: the paper loop at 1 ms, where the FastController
+    warns at the first step and the plant refuses a step (both shown by our master, libcosim and
+    Ecos), ends in fmpy's bare `fmi2DoStep failed with status 2 (discard)` and nothing on
+    stdout or stderr."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.ssp.simulation import simulate_ssp
+    ssp = ssp_dir / "paper_wAFA.ssp"
+    capfd.readouterr()
+    with pytest.raises(FMICallException) as info:
+        simulate_ssp(str(ssp), stop_time=0.02, step_size=1e-3, parameter_set=hosts.fmpy_parameter_set(ssp))
+    out, err = capfd.readouterr()
+    assert str(info.value) == "fmi2DoStep failed with status 2 (discard)."
+    assert "beyond" not in out + err and "plant" not in out + err, (out + err)[-2000:]

@@ -75,11 +75,17 @@ def test_non_finite_input_is_discarded_naming_variable_and_time(fmu_dir, name, b
         with pytest.raises(FMICallException) as info:
             f.slave.doStep(H, H)
         assert info.value.status == DISCARD
-        text = " ".join(f.errors())
-        assert f"{victim}={bad!r}" in text and "t=0.001" in text, f.errors()
-        with pytest.raises(FMICallException):
-            f.slave.doStep(2 * H, H)                      # refuses to go on
+        first = f"input {victim}={bad!r} at t=0.001: inputs must be finite"     # docs/robustness.md
+        assert f"instance: {first}" in f.errors(), f.errors()
+        for k in (2, 3):                                  # every later doStep: Discard, this message
+            logged = len(f.messages)
+            with pytest.raises(FMICallException) as info:
+                f.slave.doStep(k * H, H)
+            assert info.value.status == DISCARD
+            assert [m for s, m in f.messages[logged:] if s >= 3] == \
+                [f"instance: doStep after an earlier failure ({first})"], f.messages[logged:]
         assert np.all(np.isfinite(f.get()))
+        f.slave.terminate()                               # raises unless fmi2OK
         f.slave.reset()                                   # fmi2Reset: usable again
         f.initialize()
         f.set(f.inputs, valid_inputs(name))
@@ -91,17 +97,15 @@ def test_non_finite_input_is_discarded_naming_variable_and_time(fmu_dir, name, b
 
 @pytest.mark.parametrize("name", ALL_FMUS)
 def test_do_step_before_initialization_does_not_crash(fmu_dir, name):
-    """Host misuse: fmi2DoStep right after fmi2Instantiate. Whatever the model code meets
-    (here mostly a missing model object) is reported, never raised into pythonfmu."""
+    """Host misuse: fmi2DoStep right after fmi2Instantiate: fmi2Discard with the one-line
+    refusal naming the phase (docs/robustness.md), never an exception into pythonfmu."""
     f = LoggedFmu(fmu_dir / f"{name}.fmu")
     try:
-        try:
+        with pytest.raises(FMICallException) as info:
             f.slave.doStep(0.0, H)
-            status = 0
-        except FMICallException as exc:
-            status = exc.status
-        assert status in (0, DISCARD), status
-        assert status == 0 or f.errors()
+        assert info.value.status == DISCARD
+        assert f.errors() == ["instance: doStep refused in instantiated at t=0.0: fmi2DoStep is allowed only after "
+                              "fmi2ExitInitializationMode and before fmi2Terminate (FMI 2.0)"], f.errors()
     finally:
         f.free()
 
@@ -166,21 +170,21 @@ def test_slow_controller_state_never_becomes_nan(fmu_dir):
     """The DSC state (v2d, W_hat, mu_hat): inputs that overflow it are refused (at the output
     read or at the update, whichever meets them first) and the state saved afterwards is still
     the last finite one."""
-    import pickle
+    from fmus.fmu_state import decode
     f = LoggedFmu(fmu_dir / "SlowController.fmu")
     try:
         f.initialize()
         f.set(f.inputs, valid_inputs("SlowController"))
         f.get()
         f.slave.doStep(0.0, H)
-        before = pickle.loads(f.slave.serializeFMUstate(f.slave.getFMUstate()))["x"]
+        before = decode(f.slave.serializeFMUstate(f.slave.getFMUstate())).fields["x"]
         big = np.array(valid_inputs("SlowController"), float)
         big[3] = 1e300                                   # dq0: v2~ and s2 overflow
         f.set(f.inputs, big)
         with pytest.raises(FMICallException):
             f.slave.doStep(H, H)
         assert any(("state" in m or "output" in m) and "not finite" in m for m in f.errors()), f.errors()
-        after = pickle.loads(f.slave.serializeFMUstate(f.slave.getFMUstate()))["x"]
+        after = decode(f.slave.serializeFMUstate(f.slave.getFMUstate())).fields["x"]
     finally:
         f.free()
     assert np.all(np.isfinite(before)) and np.array_equal(before, after)
@@ -215,52 +219,93 @@ def test_plant_divergence_is_an_error_not_nan(fmu_dir, torque, pattern):
 
 
 # ---------------------------------------------------------------- invalid parameters
-INVALID = [
-    # (FMU, parameter, value, text the message must contain)
-    ("SpaceRobotPlant", "m0", 0.0, "m0=0.0: must be > 0"),
-    ("SpaceRobotPlant", "J0", -1.0, "J0=-1.0: must be > 0"),
-    ("SpaceRobotPlant", "l0", 0.0, "l0=0.0: must be > 0"),
-    ("SpaceRobotPlant", "l1", -1.0, "l1=-1.0: must be > 0"),
-    ("SpaceRobotPlant", "rho2", 0.0, "rho2=0.0: must be > 0"),
-    ("SpaceRobotPlant", "EI1", -50.0, "EI1=-50.0: must be > 0"),
-    ("SpaceRobotPlant", "k_chi", 0.0, "k_chi=0.0: must be > 0"),
-    ("SpaceRobotPlant", "hub_mass2", -1.0, "hub_mass2=-1.0: must be >= 0"),
-    ("SpaceRobotPlant", "zeta_chi", -0.1, "zeta_chi=-0.1: must be >= 0"),
-    ("SpaceRobotPlant", "m0", float("nan"), "m0=nan: must be finite"),
-    ("SpaceRobotPlant", "q1_start", float("inf"), "q1_start=inf: must be finite"),
-    ("SpaceRobotPlant", "substep_fraction", 0.0, "substep_fraction=0.0"),
-    ("DeadZoneActuator", "b_l1", 0.5, "b_l1=0.5: must be < 0"),
-    ("DeadZoneActuator", "b_l2", 0.0, "b_l2=0.0: must be < 0"),
-    ("DeadZoneActuator", "b_r1", 0.0, "b_r1=0.0: must be > 0"),
-    ("DeadZoneActuator", "b_r2", -1.0, "b_r2=-1.0: must be > 0"),
-    ("DeadZoneActuator", "m_l1", 0.0, "m_l1=0.0: must be > 0"),
-    ("DeadZoneActuator", "m_r2", -2.0, "m_r2=-2.0: must be > 0"),
-    ("DeadZoneActuator", "arrangement", 2, "arrangement=2"),
-    ("SlowController", "c1", 0.0, "c1=0.0: must be finite and > 0"),
-    ("SlowController", "c2", -1.0, "c2=-1.0: must be finite and > 0"),
-    ("SlowController", "eta2", 0.0, "eta2=0.0"),
-    ("SlowController", "beta1", -1.0, "beta1=-1.0"),
-    ("SlowController", "beta2", 0.0, "beta2=0.0"),
-    ("SlowController", "lambda1", 0.0, "lambda1=0.0"),
-    ("SlowController", "lambda2", -0.5, "lambda2=-0.5"),
-    ("SlowController", "n_rules", 0, "n_rules=0: must be an integer >= 1"),
-    ("SlowController", "n_rules", -3, "n_rules=-3: must be an integer >= 1"),
-    ("SlowController", "fuzzy_width", 0.0, "fuzzy_width=0.0"),
-    ("SlowController", "nominal_mass_factor", 0.0, "nominal_mass_factor=0.0: must be finite and > 0"),
-    ("FastController", "Q", -1.0, "Q: must be positive semi-definite"),
-    ("FastController", "R", 0.0, "R: must be positive definite"),
-    ("FastController", "R", -1.0, "R: must be positive definite"),
-    ("FastController", "sample_period", 0.0, "sample_period=0.0"),
-    ("FastController", "reschedule_interval", -1.0, "reschedule_interval=-1.0"),
-    ("FastController", "design", 5, "design=5"),
-    ("FastController", "q_design1", float("nan"), "q_design1=nan: must be finite"),
-    ("Reference", "duration", 0.0, "duration=0.0: must be finite and > 0"),
-    ("Reference", "profile", 7, "profile=7"),
-    ("Reference", "q_desired1", float("nan"), "q_desired1=nan: must be finite"),
+# docs/robustness.md, "Invalid parameters per FMU", row by row: (the parameters the row names, a
+# trailing * expanding over the FMU's parameters; values at the boundary and beyond; the message
+# the FMU gives for each). `invalid_cases` expands them against the model descriptions and adds
+# the "Every FMU" row: every Real parameter of every FMU NaN and +-inf.
+_PLANT_ROWS = [
+    ("l0 l1 l2 m0 J0 rho1 rho2 EI1 EI2 k_chi", (0.0, -1.0), "{p}={v!r}: must be > 0"),
+    ("hub_mass* hub_inertia* zeta_*", (-0.1, -1.0), "{p}={v!r}: must be >= 0"),
 ]
+INVALID_ROWS = {
+    "SpaceRobotPlant": _PLANT_ROWS + [
+        ("substep_fraction", (0.0, -0.5, 1.5), "{p}={v!r}: must be in (0, 1]"),
+        ("deflection_limit", (0.0, -1.0), "{p}={v!r}: must be > 0"),
+    ],
+    "DeadZoneActuator": [
+        ("b_l1 b_l2", (0.0, 0.5), "{p}={v!r}: must be < 0 (left width, Eq. 21)"),
+        ("b_r1 b_r2", (0.0, -1.0), "{p}={v!r}: must be > 0 (right width, Eq. 21)"),
+        ("m_l* m_r*", (0.0, -2.0), "{p}={v!r}: must be > 0 (slope, Eq. 21)"),
+        ("arrangement", (2, -1), "{p}={v!r}: must be 0 (slow_command) or 1 (joint_command)"),
+    ],
+    "SlowController": [
+        ("c1 c2 eta2 beta1 beta2 lambda1 lambda2 nominal_mass_factor nominal_inertia_factor fuzzy_width", (0.0, -1.0),
+         "{p}={v!r}: must be finite and > 0"),
+        ("n_rules", (0, -3), "{p}={v!r}: must be an integer >= 1 (Table 1: 5)"),
+    ],
+    "FastController": [
+        ("Q", (-1.0,), "Q: must be positive semi-definite (min eigenvalue {v:g})"),
+        ("R", (0.0, -1.0), "R: must be positive definite (min eigenvalue {v:g})"),
+        ("design", (5, -1), "{p}={v!r}: must be 0 (continuous) or 1 (discrete)"),
+        ("sample_period", (0.0, -1e-3), "{p}={v!r}: must be finite and > 0"),
+        ("reschedule_interval", (-1.0,), "{p}={v!r}: must be finite and >= 0"),
+    ],
+    "Reference": [
+        ("profile", (7, -1), "{p}={v!r}: must be 0 (constant) or 1 (quintic)"),
+        ("duration", (0.0, -2.0), "{p}={v!r}: must be finite and > 0"),
+    ],
+}
+CARRIES_THE_PLANT = ("SlowController", "FastController")     # "the plant parameters it carries as the plant does"
+
+
+def _expand(names, parameters):
+    out = []
+    for token in names.split():
+        matched = [p for p in parameters if p.startswith(token[:-1])] if token.endswith("*") else \
+            [token] if token in parameters else []
+        out += matched
+    return out
+
+
+def invalid_cases(fmu_dir):
+    """[(FMU, parameter, value, message)] of every row above and of the non-finite row."""
+    from fmpy import read_model_description
+    cases = []
+    for model in ALL_FMUS:
+        variables = read_model_description(str(fmu_dir / f"{model}.fmu")).modelVariables
+        parameters = [v.name for v in variables if v.causality == "parameter"]
+        for names, values, message in INVALID_ROWS[model]:
+            expanded = _expand(names, parameters)
+            assert len(expanded) >= len(names.split()), (model, names, "a parameter of the row is not in the FMU")
+            cases += [(model, p, v, message.format(p=p, v=v)) for p in expanded for v in values]
+        if model in CARRIES_THE_PLANT:
+            for names, values, message in _PLANT_ROWS:
+                cases += [(model, p, values[-1], message.format(p=p, v=values[-1])) for p in _expand(names, parameters)]
+        real = [v.name for v in variables if v.causality == "parameter" and v.type == "Real"]
+        for k, p in enumerate(real):
+            for v in (math.nan, (math.inf, -math.inf)[k % 2]):
+                cases.append((model, p, v, f"{p}={v!r}: must be finite"))
+    return cases
+
+
+def _output_start_values(fmu_dir, model, param, value):
+    """What the outputs are after a refused initialization: the plant's states at their start
+    parameters (`q0_start` ... `dchi_start`: the model description's start, or the value set),
+    NaN for its energy and angular momentum; every other FMU's outputs 0.0."""
+    from fmpy import read_model_description
+    variables = read_model_description(str(fmu_dir / f"{model}.fmu")).modelVariables
+    start = {v.name: float(v.start) for v in variables if v.causality == "parameter" and v.start is not None
+             and v.type == "Real"}
+    if param in start:
+        start[param] = float(value)
+    outputs = [v.name for v in variables if v.causality == "output"]
+    if model != "SpaceRobotPlant":
+        return [0.0] * len(outputs)
+    return [math.nan if n in ("energy", "angular_momentum") else start[f"{n}_start"] for n in outputs]
+
 
 _CHILD = textwrap.dedent(r"""
-    import gc, json, math, sys
+    import gc, json, math, shutil, sys
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
@@ -283,12 +328,13 @@ _CHILD = textwrap.dedent(r"""
             return 0
         except FMICallException as exc:
             return exc.status
-    out = []
+    out, unzipped, descriptions, counted_models = [], {}, {}, set()
     for model, param, value in cases:
         path = f"{fmu_dir}/{model}.fmu"
-        md = read_model_description(path)
+        if model not in unzipped:          # once per FMU (instances may share an unzipped FMU)
+            unzipped[model], descriptions[model] = extract(path), read_model_description(path)
+        md, unzip = descriptions[model], unzipped[model]
         var = {v.name: v for v in md.modelVariables}[param] if param else None
-        unzip = extract(path)
         s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
                       instanceName=model)
         s.instantiate(callbacks=cb, loggingOn=True)
@@ -305,18 +351,32 @@ _CHILD = textwrap.dedent(r"""
             r["outputs"] = s.getReal(outputs)
             r["step"] = call(s.doStep, 0.0, 1e-3)
             r["terminate"] = call(s.terminate)
+        elif mode == "bug":         # a bug (ZeroDivisionError) in an input's setter: fmi2Fatal, harmless
+            s.exitInitializationMode()
+            obj = next(o for o in gc.get_objects() if type(o).__name__ == model and hasattr(o, "log_queue"))
+            def bug(*args):
+                raise ZeroDivisionError("injected bug")
+            obj._set_input = bug
+            del obj
+            first_input = [v.valueReference for v in md.modelVariables if v.causality == "input"][:1]
+            r["set_bug"] = call(s.setReal, first_input, [1.0])
+            r["terminate_after_fatal"] = call(s.terminate)
         else:                       # an exception inside an FMI call: fmi2Fatal, must stay harmless
             s.exitInitializationMode()
             state = s.deSerializeFMUstate(b"not a pickled FMU state")
             r["set_state"] = call(s.setFMUstate, state)
             r["terminate_after_fatal"] = call(s.terminate)
-        r["alive_before_free"] = live(model)
+        counted = mode != "parameter" or model not in counted_models    # (gc: 70 % of the time)
+        counted_models.add(model)
+        r["alive_before_free"] = live(model) if counted else 1
         s.freeInstance()
-        r["alive_after_free"] = live(model)
+        r["alive_after_free"] = live(model) if counted else 0
         r["errors"] = [m for st, m in messages if st >= 3]
         out.append(r)
-    gc.collect()
+    for folder in unzipped.values():
+        shutil.rmtree(folder, ignore_errors=True)
     print(json.dumps(out))
+    print(json.dumps({model: live(model) for model in unzipped}))    # every instance freed, none left
 """)
 
 
@@ -324,29 +384,59 @@ def _run_child(fmu_dir, mode, cases):
     res = subprocess.run([sys.executable, "-c", _CHILD, str(fmu_dir), mode, json.dumps(cases)],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, f"host crashed (rc {res.returncode}):\n{res.stderr[-3000:]}"
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    results, left = (json.loads(line) for line in res.stdout.strip().splitlines()[-2:])
+    assert set(left.values()) == {0}, f"slave objects left after every fmi2FreeInstance: {left}"
+    return results
 
 
 def test_invalid_parameters_are_refused_naming_the_parameter(fmu_dir):
-    """Every invalid parameter of the table, all in one host process: outputs are finite (their
-    start values; NaN only for the outputs that need the model, the plant's energy and angular
-    momentum, and a non-finite `x_start` is the output x's own value); fmi2ExitInitializationMode logs one error line naming the FMU
-    parameter and its value and returns OK (pythonfmu could only say Fatal, which libcosim
-    cannot survive: see docs/robustness.md); the outputs stay finite; every doStep returns
-    Discard with the same reason; terminate and free work and no slave object leaks."""
-    results = _run_child(fmu_dir, "parameter", [list(c[:3]) for c in INVALID])
-    for (model, param, value, text), r in zip(INVALID, results):
-        where = (model, param, r)
-        assert r["exit"] == 0 and r["step"] == DISCARD and r["terminate"] == 0, where
+    """Every invalid parameter of docs/robustness.md's tables (`invalid_cases`: each row's
+    parameters at the boundary and beyond, every Real parameter NaN and +-inf), all in one host
+    process: fmi2ExitInitializationMode logs one error line, `<FMU>: initialization rejected:
+    <the row's message>`, and returns OK (pythonfmu could only say Fatal, which libcosim cannot
+    survive: see docs/robustness.md); the outputs are their start values (`_output_start_values`);
+    the doStep returns Discard repeating the reason; terminate and free work; no slave object
+    leaks (counted after the first instance of each FMU, and after all)."""
+    cases = invalid_cases(fmu_dir)
+    results = _run_child(fmu_dir, "parameter", [list(c[:3]) for c in cases])
+    wrong = []
+    for (model, param, value, text), r in zip(cases, results):
         refusal = [m for m in r["errors"] if "initialization rejected" in m]
-        assert refusal and text in refusal[0] and all("\n" not in m for m in r["errors"]), where
-        assert any("doStep refused (initialization rejected" in m and text in m for m in r["errors"]), where
-        model_free = [v for v in r["outputs"] if not math.isnan(v)]
-        n_nan = len(r["outputs"]) - len(model_free)
-        assert n_nan in ((0, 2) if model == "SpaceRobotPlant" else (0,)), where
-        if not param.endswith("_start"):       # a bad start value is that output's own value
-            assert all(math.isfinite(v) for v in model_free), where
-        assert r["alive_before_free"] == 1 and r["alive_after_free"] == 0, where
+        problems = [
+            r["exit"] == 0 and r["step"] == DISCARD and r["terminate"] == 0 or "statuses",
+            refusal[:1] == [f"{model}: initialization rejected: {text}"] or "refusal",
+            all("\n" not in m for m in r["errors"]) or "one line",
+            f"{model}: doStep refused (initialization rejected: {text})" in r["errors"] or "doStep",
+            np.array_equal(r["outputs"], _output_start_values(fmu_dir, model, param, value), equal_nan=True)
+            or "outputs",
+            (r["alive_before_free"], r["alive_after_free"]) == (1, 0) or "leak",
+        ]
+        if any(p is not True for p in problems):
+            wrong.append((model, param, value, [p for p in problems if p is not True], r))
+    assert not wrong, f"{len(wrong)} of {len(cases)} cases: {wrong[:3]}"
+    assert len(cases) > 250
+
+
+def test_the_tables_examples_and_parameters_are_all_tried(fmu_dir):
+    """docs/robustness.md's "Invalid parameters per FMU" table, read as written: every parameter
+    a row names in backticks (wildcards too) is among `invalid_cases`' parameters of that FMU,
+    and every message the row quotes is one of their messages (or part of one)."""
+    text = (REPO / "docs" / "robustness.md").read_text()
+    table = text.split("## Invalid parameters per FMU", 1)[1].split("\n## ", 1)[0]
+    rows = [line.split("|")[1:-1] for line in table.splitlines() if line.startswith("| ") and "---" not in line]
+    rows = [r for r in rows if r[0].strip() != "FMU"]
+    assert sorted(r[0].strip() for r in rows) == sorted(ALL_FMUS)
+    cases = invalid_cases(fmu_dir)
+    for model, refused, examples in ((r[0].strip(), r[1], r[2]) for r in rows):
+        tried = {p for m, p, _, _ in cases if m == model}
+        messages = [t for m, _, _, t in cases if m == model]
+        for token in " ".join(re.findall(r"`([^`]*)`", refused)).split():
+            if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*\*?", token):
+                continue                      # not a name (a value such as 0 or 1)
+            assert (token.endswith("*") and any(p.startswith(token[:-1]) for p in tried)) or token in tried, \
+                (model, token)
+        for example in re.findall(r"`([^`]*)`", examples):
+            assert any(example in m for m in messages), (model, example)
 
 
 def test_a_python_exception_in_an_fmi_call_is_harmless(fmu_dir):
@@ -360,6 +450,87 @@ def test_a_python_exception_in_an_fmi_call_is_harmless(fmu_dir):
     for r in _run_child(fmu_dir, "badstate", cases):
         assert r["set_state"] == FATAL and r["terminate_after_fatal"] == 0, r
         assert any("not a serialized FMU state" in m for m in r["errors"]), r
+        assert r["alive_before_free"] == 1 and r["alive_after_free"] == 0, r
+
+
+def _slave_object(model, instance):
+    """The Python slave object behind instance `instance` of `model` (pythonfmu runs it in this
+    interpreter), to inject a bug into that one instance."""
+    import gc
+    gc.collect()                    # instances freed earlier, not yet collected
+    found = [o for o in gc.get_objects() if type(o).__name__ == model and hasattr(o, "log_queue")
+             and getattr(o, "instance_name", None) == instance]
+    assert len(found) == 1, found
+    return found[0]
+
+
+def _injected_bug(*args):
+    raise ZeroDivisionError("injected bug")
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_a_bug_in_do_step_is_a_discard_with_the_traceback(fmu_dir, name):
+    """An unexpected Python error inside fmi2DoStep (a ZeroDivisionError injected into this one
+    instance's step): that doStep returns fmi2Discard, the log holds the traceback (ending in
+    the error, through the injected function) and one line naming the error and the time;
+    every later doStep is a Discard naming that first reason; fmi2Terminate returns OK."""
+    f = LoggedFmu(fmu_dir / f"{name}.fmu", name="buggy")
+    try:
+        f.initialize()
+        if f.inputs:
+            f.set(f.inputs, valid_inputs(name))
+        f.slave.doStep(0.0, H)
+        _slave_object(name, "buggy")._step = _injected_bug
+        logged = len(f.messages)
+        with pytest.raises(FMICallException) as info:
+            f.slave.doStep(H, H)
+        assert info.value.status == DISCARD
+        errors = [m for s, m in f.messages[logged:] if s >= 3]
+        assert len(errors) == 2, errors
+        trace, line = errors
+        assert trace.startswith("Traceback (most recent call last):") and "in _injected_bug" in trace, trace
+        assert trace.rstrip().endswith("ZeroDivisionError: injected bug"), trace
+        assert line == "buggy: ZeroDivisionError: injected bug at t=0.001", line
+        logged = len(f.messages)
+        with pytest.raises(FMICallException) as info:
+            f.slave.doStep(2 * H, H)
+        assert info.value.status == DISCARD
+        assert [m for s, m in f.messages[logged:] if s >= 3] == \
+            ["buggy: doStep after an earlier failure (ZeroDivisionError: injected bug at t=0.001)"]
+        f.slave.terminate()
+    finally:
+        f.free()
+
+
+@pytest.mark.parametrize("name", ["SlowController", "FastController", "DeadZoneActuator"])
+def test_a_bug_while_computing_outputs_is_an_error_and_the_next_step_a_discard(fmu_dir, name):
+    """The same bug in a direct-feedthrough output's computation (on fmi2GetReal): not fmi2Fatal
+    but an error log naming it and the time; the read returns the last outputs; the next doStep
+    is a Discard naming it."""
+    f = LoggedFmu(fmu_dir / f"{name}.fmu", name="buggy")
+    try:
+        f.initialize()
+        f.set(f.inputs, valid_inputs(name))
+        good = f.get()
+        _slave_object(name, "buggy")._compute_outputs = _injected_bug
+        f.set(f.inputs, np.array(valid_inputs(name)) * 1.5)
+        assert np.array_equal(f.get(), good)
+        reason = "computing outputs at t=0.0: ZeroDivisionError: injected bug"
+        assert f.errors() == [f"buggy: {reason}"], f.errors()
+        with pytest.raises(FMICallException) as info:
+            f.slave.doStep(0.0, H)
+        assert info.value.status == DISCARD
+        assert f.errors()[-1] == f"buggy: doStep after an earlier failure ({reason})", f.errors()
+    finally:
+        f.free()
+
+
+def test_a_bug_in_a_setter_is_a_harmless_fatal(fmu_dir):
+    """Elsewhere (here fmi2SetReal of one input, its setter given the injected bug) the error
+    becomes fmi2Fatal, memory-safe: fmi2Terminate and fmi2FreeInstance after it work, nothing
+    leaks, in one child process for every FMU with inputs."""
+    for r in _run_child(fmu_dir, "bug", [[n, None, None] for n in WITH_INPUTS]):
+        assert r["set_bug"] == FATAL and r["terminate_after_fatal"] == 0, r
         assert r["alive_before_free"] == 1 and r["alive_after_free"] == 0, r
 
 
