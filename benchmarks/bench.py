@@ -16,7 +16,10 @@ One run reports:
   3. the 20 s scenarios at their default steps (paper 50 us, practical 1 ms), Gauss-Seidel:
      the floor (the five bare twins driven by a bare loop of the same raw calls with no master
      around it, and by our master), the default twins in our master, our FMUs, per step and as
-     a ratio to the floor;
+     a ratio to the floor; our FMUs with minimal recording (3 variables every ~1 ms) and as
+     `spacerobot run` runs them (every output, every ~1 ms: every step at 1 ms), and without
+     the plant's two invariants (energy, angular momentum, computed by the FMU when read) to
+     show which share of the recording cost is the master's and which the FMU's;
   4. the monolithic reference (orchestrator/monolithic.py, BDF) over 20 s on the compiled
      kernels and on numpy, and co-simulation / monolithic.
 Every figure is the minimum over `--repeats` repeats (the machine is shared: the minimum is
@@ -51,7 +54,10 @@ from fmus.pythonfmu_compat import LAUNCHER_GUARD  # noqa: E402
 from plant import table1  # noqa: E402
 
 GOALS = {"rhs_us": 3.0, "plant_step_50us_us": 15.0, "plant_step_1ms_us": 120.0, "controller_set_get_us": 6.0,
-         "paper_ratio_to_floor": 2.5, "practical_wall_s": 2.0, "cosim_over_monolithic": 1.0}
+         "paper_ratio_to_floor": 2.5, "practical_wall_s": 2.0, "cosim_over_monolithic": 1.0,
+         "default_recording_over_minimal": 1.15}
+MINIMAL_RECORD = ["plant.q0", "plant.q1", "plant.q2"]
+INVARIANTS = ("plant.energy", "plant.angular_momentum")
 REPEATS = 5
 
 
@@ -348,16 +354,34 @@ def _spec_for(name: str, ssp_dir: Path, components=None):
     return spec
 
 
-def _master_per_step(spec, h, T, repeats):
-    """(min over repeats of the loop's time per step, set-up time of the best run)."""
+def _master_per_step(spec, h, T, repeats, record=MINIMAL_RECORD):
+    """(min over repeats of the loop's time per step, set-up time of the best run), recorded
+    as `spacerobot run` records by default (runs.default_decimation); record None: every
+    output (the default), else those variables."""
     from orchestrator.master import CoSimulation
+    from orchestrator.runs import default_decimation
     best = (float("inf"), 0.0)
     for _ in range(repeats):
-        sim = CoSimulation(spec, h, T, record=["plant.q0", "plant.q1", "plant.q2"],
-                           decimation=max(1, int(round(1e-3 / h))), quiet=True)
+        sim = CoSimulation(spec, h, T, record=record, decimation=default_decimation(h), quiet=True)
         sim.run()
         loop = sim.timing["exchange_s"] + sim.timing["do_step_s"]
         best = min(best, (loop / sim.n_steps, sim.timing["wall_s"] - loop))
+    return best
+
+
+def _recording_per_step(spec, h, T, repeats):
+    """Our FMUs' loop time per step with minimal recording, the default recording, and the
+    default without the plant's invariants; the three interleaved within each repeat (the
+    machine is shared: a disturbance then hits all three alike), min over repeats."""
+    from orchestrator.master import CoSimulation
+    with CoSimulation(spec, h, T, quiet=True).open(initialize=False) as session:
+        every = session.names
+    variants = {"minimal": MINIMAL_RECORD, "default": None,
+                "default_without_invariants": [n for n in every if n not in INVARIANTS]}
+    best = {k: (float("inf"), 0.0) for k in variants}
+    for _ in range(repeats):
+        for k, record in variants.items():
+            best[k] = min(best[k], _master_per_step(spec, h, T, 1, record))
     return best
 
 
@@ -412,7 +436,9 @@ def bench_scenarios(ssp_dir: Path, twins: dict, horizons: dict, repeats: int):
         floor_bare = _bare_per_step(_spec_for(name, ssp_dir, twins["bare"]), h, T, repeats)
         floor_master, _ = _master_per_step(_spec_for(name, ssp_dir, twins["bare"]), h, T, repeats)
         default_master, _ = _master_per_step(_spec_for(name, ssp_dir, twins["pythonfmu"]), h, T, repeats)
-        ours, setup = _master_per_step(_spec_for(name, ssp_dir), h, T, 1 if T >= 20 else repeats)
+        rec = _recording_per_step(_spec_for(name, ssp_dir), h, T, 1 if T >= 20 else repeats)
+        ours, setup = rec["minimal"]
+        default_rec, no_inv = rec["default"][0], rec["default_without_invariants"][0]
         n20 = int(round(20.0 / h))
         wall20 = setup + ours * n20
         ext = "" if T >= 20 - 1e-9 else f" (extrapolated from {n} steps)"
@@ -424,10 +450,20 @@ def bench_scenarios(ssp_dir: Path, twins: dict, horizons: dict, repeats: int):
               f"{ours / floor_master:.2f} x the master floor; 20 s: {wall20:.1f} s wall{ext}")
         key = "paper_ratio_to_floor" if name.startswith("paper") else "practical_wall_s"
         print(f"    ({verdict(ours / floor_bare if key.startswith('paper') else wall20, key)})")
+        from orchestrator.runs import default_decimation
+        dec = default_decimation(h)
+        print(f"    recording every {'step' if dec == 1 else f'{dec}th step'}: minimal (3 variables) {ours * 1e6:7.1f} "
+              f"us/step; default (every output, as `spacerobot run`) {default_rec * 1e6:7.1f} us/step = "
+              f"{default_rec / ours:.3f} x minimal ({verdict(default_rec / ours, 'default_recording_over_minimal')}); "
+              f"default without the plant's energy and angular momentum {no_inv * 1e6:7.1f} us/step = "
+              f"{no_inv / ours:.3f} x minimal; 20 s with the default recording: {setup + default_rec * n20:.1f} s wall")
         out[name] = dict(h=h, floor_bare_us=floor_bare * 1e6, floor_master_us=floor_master * 1e6,
                          pythonfmu_twins_master_us=default_master * 1e6, ours_us=ours * 1e6,
                          ratio_bare=ours / floor_bare, ratio_master=ours / floor_master, wall20_s=wall20,
-                         setup_s=setup, extrapolated=bool(ext))
+                         setup_s=setup, extrapolated=bool(ext), default_recording_us=default_rec * 1e6,
+                         default_recording_without_invariants_us=no_inv * 1e6,
+                         default_over_minimal=default_rec / ours, without_invariants_over_minimal=no_inv / ours,
+                         default_recording_wall20_s=setup + default_rec * n20)
     return out
 
 

@@ -1,7 +1,7 @@
 """`spacerobot`: build the FMUs, run scenarios, compare the paper's two controllers, find
 stable steps, report.
 
-    spacerobot build                      FMUs -> build/fmus, SSPs -> build/ssp (always anew)
+    spacerobot build                      FMUs -> build/fmus, SSPs -> build/ssp (what changed; --force)
     spacerobot plant                      the plant FMU alone, open loop, CSV + plot
     spacerobot run SCENARIO [options]     one co-simulation (shipped scenario or an .ssp file)
     spacerobot compare [--family paper]   DSC-wAFA and DSC-woAFA, figures and report
@@ -15,23 +15,28 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
+try:
+    import numpy as np
 
-from .master import ALGORITHMS, CoSimulationError, Results
-from .runs import BUILD, REPO, build, run_scenario
+    from .master import ALGORITHMS, CoSimulationError, Interrupted, Results, check_timing, deferred_sigint
+    from .runs import BUILD, REPO, build, check_output, prepare_output, run_scenario, write_atomic
+except KeyboardInterrupt:           # Ctrl-C while the command starts: no traceback (main() does the rest)
+    print("error: interrupted (Ctrl-C) while starting: no output folder touched", file=sys.stderr)
+    raise SystemExit(130)
 
 # Commands that live in their own modules: each provides `register(subparsers)`.
 COMMAND_MODULES = ("sweep", "validation", "hosts")
 
 
 def cmd_build(args):
-    build(Path(args.build_dir), compile_kernels=not args.no_compile)
+    build(Path(args.build_dir), compile_kernels=not args.no_compile, force=args.force)
 
 
 def cmd_plant(args):
     """The plant FMU alone, from the paper's initial state, driven open loop by a smooth joint
     torque pulse (1 N m on each joint for 1 s, raised-cosine edges) that excites the modes."""
     import fmpy
+    check_timing(args.step, args.stop_time)
     fmu_dir, _ = build(Path(args.build_dir), quiet=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -42,11 +47,12 @@ def cmd_plant(args):
     signals["time"], signals["tau1"], signals["tau2"] = t, pulse, -pulse
     names = ["q0", "q1", "q2", "xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi", "energy", "angular_momentum"]
     t0 = time.perf_counter()
-    r = fmpy.simulate_fmu(str(fmu_dir / "SpaceRobotPlant.fmu"), stop_time=T, step_size=h, input=signals,
-                          output=names)
+    with deferred_sigint():     # fmpy's loop cannot stop early: a Ctrl-C waits for its end, outside the FMU
+        r = fmpy.simulate_fmu(str(fmu_dir / "SpaceRobotPlant.fmu"), stop_time=T, step_size=h, input=signals,
+                              output=names)
     wall = time.perf_counter() - t0
     res = Results(names, r["time"], np.column_stack([r[n] for n in names]))
-    res.to_csv(out / "plant.csv")
+    write_atomic(out / "plant.csv", res.to_csv)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -69,30 +75,59 @@ def cmd_plant(args):
     print(f"wrote {out / 'plant.csv'} and {out / 'plant.png'} ({len(t) - 1} steps of {h} s, wall {wall:.1f} s)")
 
 
+_PREPARED: list = []     # output folders this command has prepared (earlier results removed)
+
+
+def _interrupted(exc) -> SystemExit:
+    """Ctrl-C: one line on stderr, exit status 130 (128 + SIGINT), as shells report it."""
+    if isinstance(exc, Interrupted):
+        text = str(exc)
+    elif _PREPARED:
+        text = (f"interrupted (Ctrl-C) outside a run's loop (build, analysis or report); earlier results "
+                f"in {_PREPARED[-1]} were removed first")
+    else:
+        text = "interrupted (Ctrl-C) while starting: no output folder touched"
+    print(f"error: {text}", file=sys.stderr)
+    return SystemExit(130)
+
+
 def cmd_run(args):
-    out = Path(args.out)
+    check_timing(args.step, args.stop_time)
+    # the output folder checked and this scenario's earlier results removed before the build:
+    # an interrupted or failed run never leaves an earlier run's files looking like its own
+    out = prepare_output(Path(args.out), [Path(args.scenario).stem])
+    _PREPARED.append(out)
     if not args.no_build:
         build(Path(args.build_dir), quiet=True)
     try:
         run_scenario(args.scenario, step=args.step, stop_time=args.stop_time, overrides=args.set,
                      algorithm=args.algorithm, out_dir=out, decimation=args.decimation,
                      record=args.record or None, build_dir=Path(args.build_dir), progress=not args.quiet)
+    except Interrupted as exc:
+        raise _interrupted(exc)
     except CoSimulationError as exc:
         raise SystemExit(f"error: {exc}")
 
 
 def cmd_compare(args):
+    check_timing(args.step, args.stop_time)
+    variants = ("wAFA", "woAFA")
+    out = prepare_output(Path(args.out) / args.family, [f"{args.family}_{v}" for v in variants])
+    _PREPARED.append(out)
+    for name in ("report.md", "metrics.json"):     # an earlier comparison's report: not this one's
+        (out / name).unlink(missing_ok=True)
     if not args.no_build:
         build(Path(args.build_dir), quiet=True)
-    out = Path(args.out) / args.family
     results, errors = {}, {}
-    for variant in ("wAFA", "woAFA"):
+    for variant in variants:
         name = f"{args.family}_{variant}"
         print(f"== {name}", file=sys.stderr)
         try:
             results[variant] = run_scenario(name, step=args.step, stop_time=args.stop_time, overrides=args.set,
                                             algorithm=args.algorithm, out_dir=out, build_dir=Path(args.build_dir),
                                             progress=not args.quiet)
+        except Interrupted as exc:       # the runs' files are written (marked); no report
+            raise _interrupted(exc)
         except CoSimulationError as exc:
             errors[variant] = str(exc)
             if exc.results is not None:
@@ -126,7 +161,35 @@ def cmd_ssd(args):
     print(f"wrote {doc}")
 
 
+def _check_locations(args):
+    """Before any work: --build-dir must be a folder or a path one can be created at (not a file
+    or under one); a command's --out must be able to take files (runs.check_output)."""
+    check_output(args.build_dir, what="--build-dir", writable=False)
+    if getattr(args, "out", None) is not None:
+        check_output(args.out)
+
+
 def main(argv=None):
+    """The command line; Ctrl-C anywhere outside a run's loop (start-up, build, stability
+    analysis, report) is one line and exit status 130 too, never a traceback. Run as the
+    command (argv None, main thread), SIGINT is ignored once the work is over: a Ctrl-C while
+    the interpreter exits would otherwise kill it (status -2) after complete results."""
+    import signal
+    import threading
+    command = argv is None and threading.current_thread() is threading.main_thread()
+    _PREPARED.clear()
+    try:
+        _main(argv)
+    except KeyboardInterrupt as exc:
+        if command:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        raise _interrupted(exc)
+    finally:
+        if command:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _main(argv=None):
     parser = argparse.ArgumentParser(prog="spacerobot", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--build-dir", default=str(BUILD), help="where FMUs and SSPs are built (default build/)")
@@ -134,6 +197,7 @@ def main(argv=None):
 
     p = sub.add_parser("build", help="build all FMUs and pack the scenario SSPs")
     p.add_argument("--no-compile", action="store_true", help="numpy path only (no compiled kernels)")
+    p.add_argument("--force", action="store_true", help="rebuild even what is up to date")
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("plant", help="simulate the plant FMU alone (open-loop torque pulse)")
@@ -186,10 +250,11 @@ def main(argv=None):
     args = parser.parse_args(argv)
     from .system import SystemSpecError
     try:
+        _check_locations(args)
         args.func(args)
-    except (SystemSpecError, KeyError, FileNotFoundError, ValueError) as exc:
-        # bad input (an unknown scenario, a missing or unreadable .ssp, a malformed --set):
-        # one line naming it, no traceback
+    except (SystemSpecError, KeyError, OSError, ValueError) as exc:
+        # bad input (an unknown scenario, a missing or unreadable .ssp, a malformed --set, an
+        # unusable output folder, a failed write): one line naming it, no traceback
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         raise SystemExit(f"error: {msg}")
 

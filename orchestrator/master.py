@@ -12,22 +12,32 @@
                              Jacobi: every output (feedthrough ones from the inputs of t_k-1),
                              then every input: each feedthrough link is delayed one step (at t_0
                              the chain is resolved as in Gauss-Seidel: consistent initial values)
-                  record     every `decimation`-th point
+                  record     every `decimation`-th point, and always the final point
+                  Ctrl-C?    a SIGINT received since the last point stops the run here
                   doStep     every FMU over [t, t + h]
-    free        terminate and free every FMU (also on error)
+    free        terminate and free every FMU (also on error and on Ctrl-C)
 
-Each FMU's exchanged outputs are read by one fmi2GetReal straight into its block of the value
-buffer, and its inputs gathered from it by one numpy `take` and set by one fmi2SetReal, through
-fmpy's raw ctypes functions; outputs that are only recorded are read at recording steps. A
+Each FMU's outputs are read by one fmi2GetReal per step straight into its block of the value
+buffer: one value-reference list per FMU, [exchanged..., record-only...], read whole at
+recording steps and its exchanged prefix at the others. Its inputs are gathered from the
+buffer by one numpy `take` and set by one fmi2SetReal, through fmpy's raw ctypes functions. A
 failing FMI call stops the run with an `FmuCallError` naming the instance, the function, its
 status and the time (and the FMU's last log line); the results up to there are kept.
+
+Ctrl-C: for the whole of `run` (loading, initialization, the loop, freeing) SIGINT only sets a
+flag (`deferred_sigint`), so no KeyboardInterrupt ever lands inside an FMU or ctypes call; the
+flag is checked after each phase and once per step, and the run stops with `Interrupted` (a
+KeyboardInterrupt carrying the results up to there and the time reached) after every FMU is
+terminated and freed.
 """
 from __future__ import annotations
 
 import ctypes
 import math
 import shutil
+import signal
 import sys
+import threading
 import time as _time
 from collections import deque
 from contextlib import contextmanager
@@ -58,6 +68,88 @@ class CoSimulationError(RuntimeError):
 
 class ConfigurationError(CoSimulationError, ValueError):
     """A run refused before it starts (bad step, stop time, algorithm, decimation, system)."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped the run at a communication point (or between two phases before
+    the loop). A KeyboardInterrupt, so that code which handles run failures (CoSimulationError)
+    does not take it for one; `results` holds the rows recorded up to there, `time` the last
+    communication point reached (None before the loop)."""
+
+    def __init__(self, message: str, results: Optional["Results"] = None, *, time: Optional[float] = None):
+        super().__init__(message)
+        self.results, self.time = results, time
+
+    def __str__(self):
+        return self.args[0] if self.args else "interrupted (Ctrl-C)"
+
+
+class _InterruptFlag:
+    """Set by the deferred SIGINT handler; `consumed` once a run has stopped on it."""
+    __slots__ = ("requested", "consumed")
+
+    def __init__(self):
+        self.requested = False
+        self.consumed = False
+
+
+_NEVER = _InterruptFlag()          # the flag of code run outside `deferred_sigint` (never set)
+_ACTIVE: List[_InterruptFlag] = []  # the main thread's active deferral (at most one)
+
+
+@contextmanager
+def deferred_sigint():
+    """While active, SIGINT only sets the yielded flag's `requested` (checked by the master at
+    its communication points); the previous handler is restored on leaving, and a request that
+    no run consumed (a Ctrl-C after the last point) is then handed to it (the default handler
+    raises KeyboardInterrupt there, outside any FMU call). Nested uses share the outer flag. In
+    a thread other than the main one, or when SIGINT is ignored (SIG_IGN) or not handled from
+    Python, nothing is installed and the flag is never set."""
+    if _ACTIVE:
+        yield _ACTIVE[-1]
+        return
+    flag = _InterruptFlag()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if not callable(previous):        # SIG_IGN, SIG_DFL or not installed from Python: leave it
+        yield flag
+        return
+
+    def handler(signum, frame):
+        flag.requested = True
+
+    signal.signal(signal.SIGINT, handler)
+    _ACTIVE.append(flag)
+    try:
+        yield flag
+    finally:
+        _ACTIVE.pop()
+        signal.signal(signal.SIGINT, previous)
+        if flag.requested and not flag.consumed:
+            flag.consumed = True
+            previous(signal.SIGINT, None)
+
+
+def check_timing(step=None, stop_time=None, start_time: float = 0.0):
+    """Refuse (ConfigurationError, naming the value) a communication step that is not a finite
+    number > 0 and a stop time that is not a finite number after the start time; None skips."""
+    if step is not None:
+        try:
+            ok = float(step) > 0 and math.isfinite(float(step))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ConfigurationError(f"step={step!r}: must be a finite number > 0 (s)")
+    if stop_time is not None:
+        try:
+            ok = math.isfinite(float(stop_time)) and float(stop_time) > float(start_time)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ConfigurationError(f"stop_time={stop_time!r}: must be a finite number > the start time "
+                                     f"{start_time!r} (s)")
 
 
 class FmuCallError(CoSimulationError):
@@ -211,9 +303,10 @@ def execution_order(spec: SystemSpec, instances: Dict[str, _Instance]) -> List[s
 
 @dataclass
 class _Io:
-    """One FMU's exchange, resolved to raw FMI arguments: its exchanged outputs are read into
-    values[out_at:out_at + n_out], its record-only outputs into values[rec_at:...], its inputs
-    gathered from values[sources]."""
+    """One FMU's exchange, resolved to raw FMI arguments: one value-reference list `out_vr`,
+    [exchanged..., record-only...], read into values[out_at:out_at + n_out + n_rec] at recording
+    steps (n_read = n_out + n_rec) and its exchanged prefix values[out_at:out_at + n_out] at the
+    others; its inputs gathered from values[sources]."""
 
     inst: _Instance
     in_vr: object
@@ -224,9 +317,7 @@ class _Io:
     out_vr: object
     n_out: int
     out_ptr: object
-    rec_vr: object
     n_rec: int
-    rec_ptr: object
 
 
 class _Layout:
@@ -250,20 +341,19 @@ class _Layout:
             outs = instances[n].outputs
             ex = [v for v in outs if (n, v) in exchanged]
             ro = [v for v in outs if (n, v) in recorded and (n, v) not in exchanged]
-            blocks[n] = (ex, len(index), ro, len(index) + len(ex))
+            blocks[n] = (ex, len(index), ro)
             for v in ex + ro:
                 index[(n, v)] = len(index)
         self.values = np.zeros(max(1, len(index)))
         self.io: Dict[str, _Io] = {}
         for n in order:
             inst = instances[n]
-            ex, out_at, ro, rec_at = blocks[n]
+            ex, out_at, ro = blocks[n]
             conns = [c for c in spec.connections if c.dst == n]
             in_buf = np.zeros(max(1, len(conns)))
             self.io[n] = _Io(inst, _vr_array([inst.vr(c.dst_var) for c in conns]), len(conns), in_buf, _ptr(in_buf),
                              np.array([index[(c.src, c.src_var)] for c in conns], dtype=int),
-                             _vr_array([inst.vr(v) for v in ex]), len(ex), _ptr(self.values, out_at),
-                             _vr_array([inst.vr(v) for v in ro]), len(ro), _ptr(self.values, rec_at))
+                             _vr_array([inst.vr(v) for v in ex + ro]), len(ex), _ptr(self.values, out_at), len(ro))
         self.record_index = np.array([index[r] for r in record], dtype=int)
         self.times = np.empty(n_rows)
         self.data = np.empty((n_rows, len(record)))
@@ -291,8 +381,7 @@ class CoSimulation:
         1_000_000_000): t_k = start + k n / ticks, h_k = t_(k+1) - t_k, to reproduce its runs."""
         if algorithm not in ALGORITHMS:
             raise ConfigurationError(f"algorithm={algorithm!r}: must be one of {ALGORITHMS}")
-        if not (step > 0 and math.isfinite(step)):
-            raise ConfigurationError(f"step={step!r}: must be > 0")
+        check_timing(step, stop_time, start_time)
         n = (stop_time - start_time) / step
         self.n_steps = int(round(n))
         if self.n_steps < 1 or abs(n - self.n_steps) > 1e-9 * max(1.0, n):
@@ -311,34 +400,53 @@ class CoSimulation:
             self.ticks = (int(step_ticks), int(ticks_per_second))
         self.timing: Dict[str, float] = {}
         self.order: Optional[List[str]] = None
+        self._interrupt = _NEVER
+
+    @property
+    def n_rows(self) -> int:
+        """Recorded points: every `decimation`-th one and the final one (also when the
+        decimation does not divide the step count: the last interval is then shorter)."""
+        return self.n_steps // self.decimation + 1 + (1 if self.n_steps % self.decimation else 0)
 
     def run(self) -> Results:
         logger = _Logger(quiet=self.quiet)
         instances: Dict[str, _Instance] = {}
         layout = None
         wall0 = _time.perf_counter()
-        try:
-            instances = self._load(logger)
-            self.order = execution_order(self.spec, instances)
-            layout = _Layout(self.spec, instances, self.order, self.record, self.n_steps // self.decimation + 1)
-            self._instantiate(instances)
-            self._initialize(instances, logger)
-            self._loop(layout, logger, wall0)
-            return layout.results()
-        except CoSimulationError as exc:
-            exc.results = layout.results() if layout is not None else None
-            raise
-        except SystemSpecError as exc:
-            raise ConfigurationError(str(exc)) from None
-        except Exception as exc:
-            t = self.timing.get("t")
-            when = "before the run" if t is None else f"at t={t:.9g}"
-            raise CoSimulationError(f"co-simulation failed {when}: {type(exc).__name__}: {exc}",
-                                    layout.results() if layout is not None else None, time=t) from exc
-        finally:
-            for inst in instances.values():
-                inst.free()
-            self.timing["wall_s"] = _time.perf_counter() - wall0
+        with deferred_sigint() as interrupt:
+            self._interrupt = interrupt
+            try:
+                self._check_interrupt("before loading the FMUs")
+                instances = self._load(logger)
+                self.order = execution_order(self.spec, instances)
+                layout = _Layout(self.spec, instances, self.order, self.record, self.n_rows)
+                self._check_interrupt("while loading the FMUs")
+                self._instantiate(instances)
+                self._check_interrupt("while instantiating the FMUs")
+                self._initialize(instances, logger)
+                self._check_interrupt("during initialization")
+                self._loop(layout, logger, wall0)
+                return layout.results()
+            except (CoSimulationError, Interrupted) as exc:
+                exc.results = layout.results() if layout is not None else None
+                raise
+            except SystemSpecError as exc:
+                raise ConfigurationError(str(exc)) from None
+            except Exception as exc:
+                t = self.timing.get("t")
+                when = "before the run" if t is None else f"at t={t:.9g}"
+                raise CoSimulationError(f"co-simulation failed {when}: {type(exc).__name__}: {exc}",
+                                        layout.results() if layout is not None else None, time=t) from exc
+            finally:
+                for inst in instances.values():
+                    inst.free()
+                self.timing["wall_s"] = _time.perf_counter() - wall0
+                self._interrupt = _NEVER
+
+    def _check_interrupt(self, phase: str):
+        if self._interrupt.requested:
+            self._interrupt.consumed = True
+            raise Interrupted(f"interrupted (Ctrl-C) {phase}, before t={self.start_time:g} s: nothing recorded")
 
     # ------------------------------------------------------------------ load, initialize
     def _load(self, logger: _Logger) -> Dict[str, _Instance]:
@@ -418,6 +526,7 @@ class CoSimulation:
         io = [layout.io[n] for n in self.order]
         values = layout.values
         jacobi = self.algorithm == "jacobi"
+        interrupt = self._interrupt
         t_exchange = t_step = 0.0
         next_report = 0.1
         t = start
@@ -430,7 +539,7 @@ class CoSimulation:
                     t = start + k * n_ticks / tps
                     h = start + (k + 1) * n_ticks / tps - t
                 t0 = _time.perf_counter()
-                recording = k % dec == 0
+                recording = k % dec == 0 or k == n_steps
                 if jacobi and k > 0:
                     _exchange_jacobi(io, values, recording)
                 else:
@@ -439,6 +548,10 @@ class CoSimulation:
                     record(t)
                 if k == k_to:
                     break
+                if interrupt.requested:       # Ctrl-C since the last point: stop here, cleanly
+                    interrupt.consumed = True
+                    raise Interrupted(f"interrupted (Ctrl-C) at t={t:.9g} s of {self.stop_time:g} s (step {k} of "
+                                      f"{n_steps}); the results up to there are kept", time=t)
                 t1 = _time.perf_counter()
                 for x in io:
                     status = x.inst.fmi2DoStep(x.inst.component, t, h, 1)
@@ -494,12 +607,10 @@ def _set_inputs(x: _Io, values: np.ndarray):
 
 
 def _get_outputs(x: _Io, recording: bool):
-    if x.n_out:
-        status = x.inst.fmi2GetReal(x.inst.component, x.out_vr, x.n_out, x.out_ptr)
-        if status > 1:
-            raise _CallFailed(x.inst, "fmi2GetReal", status)
-    if recording and x.n_rec:
-        status = x.inst.fmi2GetReal(x.inst.component, x.rec_vr, x.n_rec, x.rec_ptr)
+    """One fmi2GetReal: the exchanged and (at recording steps) the record-only outputs."""
+    n = x.n_out + x.n_rec if recording else x.n_out
+    if n:
+        status = x.inst.fmi2GetReal(x.inst.component, x.out_vr, n, x.out_ptr)
         if status > 1:
             raise _CallFailed(x.inst, "fmi2GetReal", status)
 

@@ -247,7 +247,9 @@ def _explanations(m: Dict[str, dict], meta: dict) -> list:
 
 
 def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict] = None) -> Path:
-    """Figures, metrics.json and report.md in out_dir (module docstring); returns report.md."""
+    """Figures, metrics.json and report.md in out_dir (module docstring); returns report.md.
+    metrics.json and report.md are written atomically (runs.write_atomic), report.md last."""
+    from .runs import write_atomic
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     meta = dict(meta or {})
@@ -255,7 +257,8 @@ def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict]
     m = {v: metrics(r) for v, r in results.items()}
     window = next(iter(m.values()))["window"] if m else [18.0, 20.0]
     figs = plots.all_figures(results, out_dir, tuple(window))
-    (out_dir / "metrics.json").write_text(json.dumps({"ours": m, "paper": PAPER, "meta": meta}, indent=2, default=str))
+    metrics_json = json.dumps({"ours": m, "paper": PAPER, "meta": meta}, indent=2, default=str)
+    write_atomic(out_dir / "metrics.json", lambda f: f.write(metrics_json))
 
     L = ["# DSC-wAFA vs DSC-woAFA: the paper's Figs. 4-15 and numbers", ""]
     runs = meta.get("runs", {})
@@ -321,5 +324,5 @@ def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict]
     L += [f"- ![{p.stem}]({p.name})" for p in figs]
     L.append("")
     path = out_dir / "report.md"
-    path.write_text("\n".join(L))
+    write_atomic(path, lambda f: f.write("\n".join(L)))
     return path

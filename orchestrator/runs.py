@@ -3,48 +3,91 @@
     build(build_dir)            FMUs -> build_dir/fmus, shipped SSPs -> build_dir/ssp
     run_scenario(name, ...)     one co-simulation of a shipped scenario or any .ssp file
     stability_warning(...)      the pre-run advice when a step is beyond the stable limit
+    check_output(dir, files)    an output folder that can take the results (before any run)
+    prepare_output(dir, stems)  that, and the previous results of those stems removed
+    write_atomic(path, write)   a file written whole or not at all (temporary file, os.replace)
 """
 from __future__ import annotations
 
 import json
+import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
-from typing import Optional, Sequence, Tuple
+from typing import Callable, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .master import CoSimulation, CoSimulationError, Results
+from .master import CoSimulation, CoSimulationError, Interrupted, Results, check_timing, deferred_sigint
 
 REPO = Path(__file__).resolve().parent.parent
 BUILD = Path("build")
 
 
-def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = True) -> Tuple[Path, Path]:
-    """Build every FMU (with its compiled kernels and, when orchestrator/validation.py provides
-    it, its reference results) and pack the shipped scenarios' SSPs; (fmu_dir, ssp_dir)."""
-    from fmus.build import build_all
-    from . import scenarios
-    fmu_dir = Path(build_dir) / "fmus"
-    build_all(out_dir=fmu_dir, quiet=quiet, compile_kernels=compile_kernels)
-    try:
-        from . import validation
-    except ImportError:
-        validation = None
-    if validation is not None and hasattr(validation, "attach_references"):
-        validation.attach_references(fmu_dir, quiet=quiet)
-    # The shipped SSDs must match the FMUs just built (same variables, units and bindings).
-    for sc in scenarios.SCENARIOS.values():
-        shipped = (scenarios.SSD_DIR / f"{sc.name}.ssd").read_text()
-        if shipped != scenarios.ssd_text(sc, fmu_dir):
-            raise SystemExit(f"orchestrator/ssd/{sc.name}.ssd is stale: run `spacerobot ssd` and commit it")
-    ssps = scenarios.build_ssps(fmu_dir, Path(build_dir) / "ssp")
-    if not quiet:
-        for p in ssps.values():
-            print(f"packed {p}")
-    return fmu_dir, Path(build_dir) / "ssp"
+# What the FMUs' validation references depend on beyond the FMUs themselves: the modules that
+# record the closed loop, drive the FMUs and write the files (orchestrator/validation.py).
+_REFERENCE_MODULES = ("__init__", "master", "loop", "scenarios", "system", "runs", "validation")
+
+
+def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = True,
+          force: bool = False) -> Tuple[Path, Path]:
+    """Build every FMU (with its compiled kernels and its reference results) and pack the
+    shipped scenarios' SSPs; (fmu_dir, ssp_dir). What build_dir already holds is reused when it
+    was built from the same inputs (its manifest.json, fmus/build_cache.py): an FMU's key covers
+    the files it bundles, kernels, compiler and flags, options, versions (fmus/build.py
+    `input_key`) and, as its references come from a closed loop of all five, every FMU's inputs,
+    the modules that make the references and the code version they record; an SSP's key its SSD
+    and the FMUs' keys. `force` rebuilds everything. One line on stderr says what was done."""
+    from fmus import build as fmu_build
+    from fmus import build_cache
+    from . import scenarios, validation
+    t0 = time.perf_counter()
+    fmu_dir, ssp_dir = Path(build_dir) / "fmus", Path(build_dir) / "ssp"
+    tools = fmu_build.toolchain(compile_kernels)
+    own = {f"{n}.fmu": fmu_build.input_key(spec, tools) for n, spec in fmu_build.FMUS.items()}
+    code = validation._code_version()
+    shared = build_cache.digest(own, code, build_cache.files_digest(
+        REPO, [REPO / "orchestrator" / f"{m}.py" for m in _REFERENCE_MODULES]))
+    keys = {name: build_cache.digest(key, shared) for name, key in own.items()}
+    done = []
+    manifest = build_cache.Manifest(fmu_dir)
+    fmus_built = force or not all(manifest.fresh(name, key) for name, key in keys.items())
+    if fmus_built:
+        why = "--force" if force else manifest.why_stale(
+            keys, own, "the references' inputs changed (orchestrator modules, versions or git state)")
+        manifest.forget()
+        fmu_build.build_all(out_dir=fmu_dir, quiet=quiet, compile_kernels=compile_kernels)
+        validation.attach_references(fmu_dir, quiet=quiet, code=code)
+        for name, key in keys.items():      # the appended references with fixed timestamps too
+            build_cache.write_zip(fmu_dir / name, build_cache.read_members(fmu_dir / name))
+            manifest.record(name, key, inputs=own[name])
+        manifest.save()
+        done.append(f"{len(keys)} FMUs built ({why})")
+    ssds = {f"{name}.ssp": scenarios.SSD_DIR / f"{name}.ssd" for name in scenarios.SCENARIOS}
+    ssp_keys = {name: build_cache.digest(ssd, keys) for name, ssd in ssds.items()}
+    ssp_manifest = build_cache.Manifest(ssp_dir)
+    stale = [name for name, key in ssp_keys.items() if force or not ssp_manifest.fresh(name, key)]
+    if stale:
+        # The shipped SSDs must match the FMUs (same variables, units and bindings).
+        for sc in scenarios.SCENARIOS.values():
+            if ssds[f"{sc.name}.ssp"].read_text() != scenarios.ssd_text(sc, fmu_dir):
+                raise SystemExit(f"orchestrator/ssd/{sc.name}.ssd is stale: run `spacerobot ssd` and commit it")
+        ssps = scenarios.build_ssps(fmu_dir, ssp_dir, [Path(name).stem for name in stale])
+        for name in stale:
+            ssp_manifest.record(name, ssp_keys[name])
+        ssp_manifest.save()
+        done.append(f"{len(stale)} SSPs packed")
+        if not quiet:
+            for p in ssps.values():
+                print(f"packed {p}")
+    fresh = [] if fmus_built else [f"{len(keys)} FMUs"]
+    fresh += [f"{len(ssp_keys) - len(stale)} SSPs"] if len(stale) < len(ssp_keys) else []
+    line = "; ".join(done + ([" and ".join(fresh) + " up to date"] if fresh else []))
+    print(f"{build_dir}/: {line}" + (f" ({time.perf_counter() - t0:.1f} s)" if done else ""), file=sys.stderr)
+    return fmu_dir, ssp_dir
 
 
 def versions() -> dict:
@@ -80,21 +123,113 @@ def stability_warning(name: str, step: float, algorithm: str, overrides: Sequenc
             f"diverge. See `spacerobot stable-step {name}`.")
 
 
+class OutputError(ValueError):
+    """An output location that cannot take the results (refused before any simulation), or a
+    write that failed (disk full, ...): one line naming the path."""
+
+
+RESULT_SUFFIXES = (".csv", ".json")
+
+
+def check_output(out_dir, files: Sequence[str] = (), what: str = "output folder", writable: bool = True) -> Path:
+    """Refuse, before any simulation, an output folder that cannot take the results: a path
+    that is (or lies under) a file, a folder this process cannot create files in (checked by
+    permission and by creating and removing a probe file, which also catches read-only file
+    systems and root's bypassed permission bits; skipped when not `writable`), or one of
+    `files` (names in it) that exists and is not a file. Creates nothing; returns Path(out_dir)."""
+    out = Path(out_dir)
+    base = next(q for q in (out, *out.parents) if os.path.lexists(q))
+    if not base.is_dir():
+        kind = "a file" if base.is_file() else "not a folder"
+        raise OutputError(f"{what} {out} is {kind}" if base == out else f"{what} {out}: {base} is {kind}")
+    for name in files:
+        f = out / name
+        if os.path.lexists(f) and not f.is_file():
+            raise OutputError(f"output file {f} exists and is not a file")
+    if not writable:
+        return out
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise OutputError(f"{what} {out}: {base} is not writable")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".spacerobot-probe-", dir=base)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{what} {out}: cannot create a file in {base} ({exc.strerror or exc})") from None
+    return out
+
+
+def prepare_output(out_dir, stems: Sequence[str]) -> Path:
+    """check_output for the result files (CSV, JSON) of `stems`, then the folder created and
+    those files of an earlier run removed, so that a run that is interrupted or fails before
+    writing never leaves an earlier run's results looking like its own."""
+    out = check_output(out_dir, [s + x for s in stems for x in RESULT_SUFFIXES])
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for s in stems:
+            for x in RESULT_SUFFIXES:
+                (out / (s + x)).unlink(missing_ok=True)
+    except OSError as exc:
+        raise OutputError(f"output folder {out}: {exc.strerror or exc} ({exc.filename})") from None
+    return out
+
+
+def write_atomic(path, write: Callable[[object], None], mode: str = "w"):
+    """`write(file)` into a temporary file in path's folder (flushed to disk), then renamed onto
+    `path` (os.replace): a reader finds the earlier file or the whole new one, never a part. On
+    any failure the temporary file is removed; an OSError (disk full: ENOSPC) becomes an
+    OutputError naming the path."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)     # the umask applies
+        with os.fdopen(fd, mode) as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        if isinstance(exc, OSError):
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}; nothing written there") from None
+        raise
+
+
+def default_decimation(step: float) -> int:
+    """What `spacerobot run` records by default: every ~1 ms (every step at 1 ms and above)."""
+    return max(1, int(round(1e-3 / step)))
+
+
 def run_scenario(name: str, step=None, stop_time=None, overrides=(), algorithm="gauss-seidel", out_dir=None,
                  decimation=None, record=None, build_dir=BUILD, progress=True, check_stability=True,
                  tag=None, quiet=False) -> Results:
     """One co-simulation of a shipped scenario (by name; its packed SSP in build_dir/ssp) or of
     any .ssp file: its default step and its DefaultExperiment stop time unless given, the
-    overrides applied (`instance.variable=value`), recorded every ~1 ms by default, written to
-    out_dir as CSV and JSON metadata when given. Raises CoSimulationError (with the results up to
-    the failure) when the run fails."""
+    overrides applied (`instance.variable=value`), recorded every ~1 ms by default (and at the
+    final point), written to out_dir as `<stem>.csv` and `<stem>.json` (metadata) when given.
+
+    Order: the inputs checked (scenario, overrides, step, stop time, decimation), the output
+    folder checked and this stem's earlier results removed (`prepare_output`), the stability
+    advice, the run (Ctrl-C deferred to a communication point), the files written atomically
+    (CSV, then JSON: a JSON means its CSV is whole; `"status"` complete, failed or interrupted,
+    `"error"` the reason). Raises CoSimulationError (with the results up to the failure) when
+    the run fails, `Interrupted` on Ctrl-C, OutputError when the files cannot be written."""
     from . import scenarios
+    check_timing(step, stop_time)
     spec = scenarios.load(name, Path(build_dir) / "ssp").override(list(overrides))
     sc = scenarios.SCENARIOS.get(Path(name).stem) if Path(name).suffix != ".ssp" else None
     step = step if step is not None else (sc.step if sc else 1e-3)
     stop_time = stop_time if stop_time is not None else spec.stop_time
     if decimation is None:
-        decimation = max(1, int(round(1e-3 / step)))       # record every ~1 ms by default
+        decimation = default_decimation(step)
+    sim = CoSimulation(spec, step, stop_time, algorithm=algorithm, record=record, decimation=decimation,
+                       progress=progress, quiet=quiet)     # refuses a bad step, span or decimation
+    stem = tag or Path(name).stem
+    if out_dir is not None:
+        out_dir = prepare_output(out_dir, [stem])
     if check_stability and sc is not None:
         try:
             warning = stability_warning(sc.name, step, algorithm, overrides)
@@ -102,30 +237,34 @@ def run_scenario(name: str, step=None, stop_time=None, overrides=(), algorithm="
             warning = f"note: stable-step analysis unavailable ({type(exc).__name__}: {exc})"
         if warning:
             print(warning, file=sys.stderr)
-    sim = CoSimulation(spec, step, stop_time, algorithm=algorithm, record=record, decimation=decimation,
-                       progress=progress, quiet=quiet)
-    t0 = time.perf_counter()
     error = None
-    try:
-        results = sim.run()
-    except CoSimulationError as exc:
-        error, results = exc, exc.results
-    wall = time.perf_counter() - t0
-    meta = {"system": spec.name, "scenario": name, "step": step, "stop_time": stop_time, "algorithm": algorithm,
-            "decimation": decimation, "parameters": spec.parameters, "overrides": list(overrides),
-            "components": {k: str(v) for k, v in spec.components.items()}, "versions": versions(),
-            "wall_time_s": wall, "timing": sim.timing, "order": sim.order,
-            "error": str(error) if error else None}
-    if results is not None:
-        results.metadata = meta
-        if out_dir is not None:
-            out_dir = Path(out_dir)
-            out_dir.mkdir(parents=True, exist_ok=True)
-            stem = tag or Path(name).stem
-            results.to_csv(out_dir / f"{stem}.csv")
-            (out_dir / f"{stem}.json").write_text(json.dumps(meta, indent=2, default=str))
-            if not quiet:
-                print(f"wrote {out_dir / (stem + '.csv')} ({len(results.time)} rows) and {stem}.json")
+    with deferred_sigint():           # (also over the writing: a Ctrl-C then waits for the files)
+        t0 = time.perf_counter()
+        try:
+            results = sim.run()
+        except (CoSimulationError, Interrupted) as exc:
+            error, results = exc, exc.results
+        wall = time.perf_counter() - t0
+        status = "complete" if error is None else "interrupted" if isinstance(error, Interrupted) else "failed"
+        meta = {"system": spec.name, "scenario": name, "step": step, "stop_time": stop_time, "algorithm": algorithm,
+                "decimation": decimation, "parameters": spec.parameters, "overrides": list(overrides),
+                "components": {k: str(v) for k, v in spec.components.items()}, "versions": versions(),
+                "wall_time_s": wall, "timing": sim.timing, "order": sim.order, "status": status,
+                "rows": None if results is None else len(results.time),
+                "error": str(error) if error else None}
+        if results is not None:
+            results.metadata = meta
+            if out_dir is not None:
+                csv, js = out_dir / f"{stem}.csv", out_dir / f"{stem}.json"
+                write_atomic(csv, results.to_csv)
+                try:
+                    write_atomic(js, lambda f: f.write(json.dumps(meta, indent=2, default=str)))
+                except BaseException:
+                    csv.unlink(missing_ok=True)     # both files of this run, or neither
+                    raise
+                if not quiet:
+                    print(f"wrote {csv} ({len(results.time)} rows) and {stem}.json"
+                          + (f" ({status})" if error is not None else ""))
     if error is not None:
         raise error
     return results
