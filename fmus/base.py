@@ -320,21 +320,38 @@ class SpaceRobotSlave(Fmi2Slave):
         return plan
 
     def _make_get_plan(self, vrs: tuple) -> Callable:
-        """One slice of one array when the references are consecutive elements of it, else one
-        getter per reference."""
-        getters = []
+        """The references in runs: consecutive elements of one array are read as one slice, any
+        other reference by its getter (a master recording the plant's 16 states and its two
+        invariants gets one slice and two getters, not 18 getters)."""
+        runs = []       # [array, first, stop] or a getter
         for vr in vrs:
             var = self.vars[vr]
             if not isinstance(var, Real):
                 raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
-            getters.append(var.getter)
-        located = [self._array_outputs.get(vr) for vr in vrs]
-        if vrs and all(located) and len({a for a, _ in located}) == 1:
-            array, first = located[0]
-            if [i for _, i in located] == list(range(first, first + len(vrs))):
-                stop = first + len(vrs)
-                return lambda: getattr(self, array)[first:stop].tolist()
-        return lambda: [float(g()) for g in getters]
+            located = self._array_outputs.get(vr)
+            if located is not None:
+                array, i = located
+                if runs and isinstance(runs[-1], list) and runs[-1][0] == array and runs[-1][2] == i:
+                    runs[-1][2] = i + 1
+                    continue
+                runs.append([array, i, i + 1])
+            else:
+                runs.append(var.getter)
+        if len(runs) == 1 and isinstance(runs[0], list):
+            array, first, stop = runs[0]
+            return lambda: getattr(self, array)[first:stop].tolist()
+        parts = [(lambda a=r[0], f=r[1], s=r[2]: getattr(self, a)[f:s].tolist()) if isinstance(r, list)
+                 else (lambda g=r: [float(g())]) for r in runs]
+        if all(not isinstance(r, list) for r in runs):
+            getters = runs
+            return lambda: [float(g()) for g in getters]
+
+        def plan():
+            out = []
+            for part in parts:
+                out += part()
+            return out
+        return plan
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:

@@ -36,6 +36,8 @@ class SpaceRobotPlant(SpaceRobotSlave):
         self._scratch = np.zeros(2 * lay.n)
         self._bound = np.zeros(2 * lay.n)
         self._kernel = None
+        self._invariants_key = None       # the state (bytes of y) the cached invariants belong to
+        self._invariants_out = np.zeros(2)     # energy, angular momentum: written by the kernel
         self.register_table(plant_fmu_table(self.MODES, compiled_default=compiled.library()[0] is not None))
         self.add_inputs([(f"tau{i}", "N.m", f"Torque on q{i} ({'base' if i == 0 else f'joint {i}'}, Eq. 8)")
                          for i in range(lay.n_q)])
@@ -54,6 +56,7 @@ class SpaceRobotPlant(SpaceRobotSlave):
     def _build(self):
         built = build_plant(self.parameter_values(), self.MODES, compiled=None if self.compiled_kernels else False)
         self.model, self.integrator, self._built = built.model, built.integrator, built
+        self._invariants_key = None       # a new model: the cached invariants are stale
         self._deflection_bound = built.deflection_bound
         self._bound[:] = built.state_bound
         kernel = self.integrator.kernel
@@ -61,6 +64,7 @@ class SpaceRobotPlant(SpaceRobotSlave):
             self.log(f"{self.instance_name}: {self.integrator.kernel_note}", Fmi2Status.warning)
         # sizes, dtypes and contiguity checked once here: these arrays are never rebound or resized
         self._kernel = None if kernel is None else kernel.bind_step(self.y, self.u, self._bound, self._scratch)
+        self._invariants_kernel = None if kernel is None else kernel.bind_invariants(self.y, self._invariants_out)
 
     def _reset_state(self):
         setup = self.parameter_fields()["setup"]      # (also when other parameters are invalid)
@@ -108,17 +112,30 @@ class SpaceRobotPlant(SpaceRobotSlave):
                               f"bound {self._deflection_bound[j]:.3g} m (deflection_limit x length); the closed "
                               f"loop has diverged (communication step {h} too large?)")
 
+    def _invariants(self):
+        """(energy, angular momentum) of the current state, computed once per state (a master
+        that records both reads them one after the other). The energy is v'Mv/2 + x'Kx/2
+        (Eqs. 6-7); the angular momentum about the centre of mass is the momentum conjugate to
+        the base angle, (M v)_0 (rotating the whole robot changes q0 alone: the joint angles are
+        relative), in one kernel call when there is a kernel. tests/test_plant_model.py checks
+        (M v)_0 against the model's direct integral over the mass distribution,
+        tests/test_kernels.py the kernel against the model."""
+        key = self.y.tobytes()
+        if key != self._invariants_key:
+            if self._invariants_kernel is not None:
+                call, sp, py, pout = self._invariants_kernel
+                call(sp, py, pout)
+                self._invariants_value = (float(self._invariants_out[0]), float(self._invariants_out[1]))
+            else:
+                N = self.layout.n
+                x, v = self.y[:N], self.y[N:]
+                p = self.model.mass_matrix(x) @ v
+                self._invariants_value = (0.5 * float(v @ p) + self.model.potential_energy(x), float(p[0]))
+            self._invariants_key = key
+        return self._invariants_value
+
     def _energy(self):
-        N = self.layout.n
-        x, v = self.y[:N], self.y[N:]
-        kernel = self.integrator.kernel
-        if kernel is None:
-            return self.model.energy(x, v)
-        # M from the kernel: numpy's M is a (64,) @ (64, 64) complex product, large enough for
-        # OpenBLAS to wake its threads, which cost ms per call when the host is busy
-        M, _ = kernel.mass_and_velocity_terms(x, v)
-        return 0.5 * float(v @ M @ v) + self.model.potential_energy(x)
+        return self._invariants()[0]
 
     def _momentum(self):
-        N = self.layout.n
-        return self.model.angular_momentum(self.y[:N], self.y[N:])
+        return self._invariants()[1]

@@ -25,7 +25,7 @@ from controllers.dsc import SlowController, SlowControllerParameters, slow_table
 from controllers.lqr import FastController, FastControllerParameters, fast_table
 from controllers.reference import Reference, ReferenceParameters, reference_table
 from plant import table1
-from plant.fmu_parameters import ParameterTable
+from plant.fmu_parameters import ParameterError, ParameterTable
 from plant.parameters import StateLayout
 from plant.setup import PlantBuild, build_plant, plant_fmu_table
 
@@ -93,13 +93,24 @@ def components(parameters: Mapping[str, Mapping[str, object]], compiled: Optiona
         raise KeyError(f"unknown instances {sorted(unknown)} (instances: {', '.join(INSTANCES)})")
     tables = model_tables(modes)
     get = lambda inst: _values(tables, parameters, inst)
-    plant = build_plant(get("plant"), modes, compiled=compiled)
-    slow = SlowController(SlowControllerParameters.from_fmu_parameters(
-        tables["SlowController"].fields(get("slow_controller")), modes))
-    fast = FastController(FastControllerParameters.from_fmu_parameters(
-        tables["FastController"].fields(get("fast_controller")), modes))
-    dead_zone = DeadZoneParameters.from_fmu_parameters(tables["DeadZoneActuator"].fields(get("actuator")), len(modes))
-    reference = Reference(ReferenceParameters.from_fmu_parameters(tables["Reference"].fields(get("reference"))))
+
+    def built(inst, make):
+        """make(), a ParameterError named as the FMU names it ('plant: l1=-1.0: must be > 0')."""
+        try:
+            return make()
+        except ParameterError as exc:
+            raise ParameterError(exc.field, exc.value, exc.reason, exc.index,
+                                 text=f"{inst}: {tables[INSTANCES[inst]].fmu_message(exc)}") from None
+
+    plant = built("plant", lambda: build_plant(get("plant"), modes, compiled=compiled))
+    slow = built("slow_controller", lambda: SlowController(SlowControllerParameters.from_fmu_parameters(
+        tables["SlowController"].fields(get("slow_controller")), modes)))
+    fast = built("fast_controller", lambda: FastController(FastControllerParameters.from_fmu_parameters(
+        tables["FastController"].fields(get("fast_controller")), modes)))
+    dead_zone = built("actuator", lambda: DeadZoneParameters.from_fmu_parameters(
+        tables["DeadZoneActuator"].fields(get("actuator")), len(modes)))
+    reference = built("reference", lambda: Reference(ReferenceParameters.from_fmu_parameters(
+        tables["Reference"].fields(get("reference")))))
     return Components(plant, slow, fast, dead_zone, reference, {k: dict(v) for k, v in parameters.items()})
 
 
@@ -147,10 +158,12 @@ def gauss_seidel_step(c: Components, y, slow_state, qd, dqd, h, actuator: Option
     return y_next, s_next, torques
 
 
-def parameter_names(modes=MODES) -> Dict[str, set]:
-    """instance -> its FMU's parameter names (from the parameter tables)."""
+def parameter_kinds(modes=MODES) -> Dict[str, Dict[str, str]]:
+    """instance -> {its FMU's parameter: "real" / "integer" / "boolean"} (from the parameter
+    tables the FMUs register, plus each FMU's `compiled_kernels` switch)."""
     tables = model_tables(modes)
-    return {inst: set(tables[model].names) | {"compiled_kernels"} for inst, model in INSTANCES.items()}
+    return {inst: {**{e.name: e.kind for e in tables[model]}, "compiled_kernels": "boolean"}
+            for inst, model in INSTANCES.items()}
 
 
 def scenario_parameters(name: str, overrides=()) -> Dict[str, Dict[str, object]]:
@@ -161,9 +174,9 @@ def scenario_parameters(name: str, overrides=()) -> Dict[str, Dict[str, object]]
     from .system import apply_overrides, with_plant_copies
     if name not in SCENARIOS:
         raise KeyError(f"unknown scenario {name!r}; shipped: {', '.join(SCENARIOS)}")
-    names = parameter_names()
-    params = with_plant_copies(SCENARIOS[name].parameters, names, "plant")
-    return apply_overrides(params, list(overrides or ()), names, "plant")
+    kinds = parameter_kinds()
+    params = with_plant_copies(SCENARIOS[name].parameters, kinds, "plant")
+    return apply_overrides(params, list(overrides or ()), kinds, "plant")
 
 
 def parameters_markdown(modes=MODES) -> str:

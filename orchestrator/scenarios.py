@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Optional, Sequence
 
 from plant import table1
 
@@ -120,9 +120,10 @@ def write_ssds(fmu_dir: Path, out_dir: Path = SSD_DIR) -> List[Path]:
     return paths
 
 
-def build_ssps(fmu_dir: Path, out_dir: Path) -> Dict[str, Path]:
-    """Pack every shipped SSD with the built FMUs into out_dir/<scenario>.ssp."""
-    return {name: pack_ssp(SSD_DIR / f"{name}.ssd", fmu_dir, Path(out_dir) / f"{name}.ssp") for name in SCENARIOS}
+def build_ssps(fmu_dir: Path, out_dir: Path, names: Optional[Sequence[str]] = None) -> Dict[str, Path]:
+    """Pack every shipped SSD (or those of `names`) with the built FMUs into out_dir/<scenario>.ssp."""
+    return {name: pack_ssp(SSD_DIR / f"{name}.ssd", fmu_dir, Path(out_dir) / f"{name}.ssp")
+            for name in (SCENARIOS if names is None else names)}
 
 
 def load(name_or_path: str, ssp_dir: Path) -> SystemSpec:

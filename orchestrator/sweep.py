@@ -24,7 +24,7 @@ Cache. Each finished point is written at once to OUT/points/<key>.json, the key 
 point (kind, scenario, overrides, stop time, step, algorithm, window, output interval), the
 code version (the project's model and orchestration sources as they are on disk, dirty tree
 included; of this file only the evaluation section) and, for co-simulations, the FMUs (their
-content, without the build's GUID and timestamp). Running the same command again reuses every
+content as built: builds are reproducible). Running the same command again reuses every
 such point; Ctrl-C keeps them (the tables are rebuilt on interrupt). Points lost to the engine
 (a worker that died twice, a lost connection, a worker running other code than the client) are
 not cached: a rerun tries them again.
@@ -56,7 +56,7 @@ import numpy as np
 
 from .master import ALGORITHMS
 from .report import AGREE_FACTOR, COORDS, FLEX, PAPER
-from .system import SystemSpecError
+from .system import KIND_NAMES, SystemSpecError, check_value
 
 KINDS = ("cosimulation", "monolithic", "stable-step")
 STUDIES_DIR = Path(__file__).resolve().parent / "studies"
@@ -167,8 +167,13 @@ def _read_toml(path: Path) -> dict:
             return tomllib.load(f)
     except FileNotFoundError:
         raise SweepSpecError(f"sweep spec {path} not found") from None
+    except UnicodeDecodeError as exc:      # TOML is UTF-8
+        raise SweepSpecError(f"{path}: not valid TOML: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                             f"offset {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepSpecError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:                 # a folder, no permission
+        raise SweepSpecError(f"sweep spec {path} cannot be read: {exc.strerror or exc}") from None
 
 
 def _flatten(table: Mapping, where: str, leaf=lambda v: not isinstance(v, dict), prefix: str = "") -> Dict[str, object]:
@@ -197,30 +202,6 @@ def _suggest(name: str, options: Iterable[str]) -> str:
 
 def _number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def shipped_parameter_kinds() -> Dict[str, Dict[str, str]]:
-    """instance -> parameter -> "real" / "integer" / "boolean" of the shipped systems' FMUs
-    (the parameter tables the FMUs register; plus each FMU's `compiled_kernels` switch)."""
-    from .loop import INSTANCES, model_tables
-    tables = model_tables()
-    out = {}
-    for inst, model in INSTANCES.items():
-        out[inst] = {e.name: e.kind for e in tables[model].entries}
-        out[inst]["compiled_kernels"] = "boolean"
-    return out
-
-
-def ssp_parameter_kinds(system) -> Dict[str, Dict[str, str]]:
-    """The same for any SystemSpec, from its FMUs' model descriptions."""
-    from fmpy import read_model_description
-    kinds = {"Real": "real", "Integer": "integer", "Boolean": "boolean", "Enumeration": "integer"}
-    out = {}
-    for inst, path in system.components.items():
-        md = read_model_description(str(path))
-        out[inst] = {v.name: kinds.get(v.type, v.type.lower()) for v in md.modelVariables
-                     if v.causality == "parameter"}
-    return out
 
 
 class _Checker:
@@ -254,23 +235,28 @@ class _Checker:
             raise SweepSpecError(f"{w}: {inst} has no parameter {var!r}" + _suggest(var, self.kinds[inst]))
         return self.kinds[inst][var]
 
-    def value(self, table: str, key: str, kind: str, v) -> None:
+    def value(self, table: str, key: str, kind: str, v):
+        """`v` as the point will set it: a parameter's value typed by the one check of every
+        override (orchestrator/system.py `check_value`), a special key's value checked here."""
         w = f"{self.where}: [{table}] {key!r} = {v!r}"
-        ok = {"real": _number(v),
-              "integer": _number(v) and float(v).is_integer(),
-              "boolean": isinstance(v, bool),
-              "algorithm": v in ALGORITHMS,
+        if kind in KIND_NAMES:
+            inst, var = key.split(".", 1)
+            try:
+                return check_value(inst, var, v, kind)
+            except SystemSpecError as exc:
+                raise SweepSpecError(f"{w}: {exc}") from None
+        ok = {"algorithm": v in ALGORITHMS,
               "crash": v in TEST_CRASH_MODES,
               "step": _number(v) and v > 0}.get(kind, False)
         if not ok:
-            want = {"real": "a finite number", "integer": "an integer", "boolean": "true or false",
-                    "algorithm": f"one of {', '.join(ALGORITHMS)}", "crash": f"one of {TEST_CRASH_MODES}",
+            want = {"algorithm": f"one of {', '.join(ALGORITHMS)}", "crash": f"one of {TEST_CRASH_MODES}",
                     "step": "a step > 0 in s"}.get(kind, f"a {kind} value")
             raise SweepSpecError(f"{w}: must be {want}")
         if kind == "step" and self.stop_time is not None:
             n = self.stop_time / v
             if abs(n - round(n)) > 1e-9 * max(1.0, n):
                 raise SweepSpecError(f"{w}: does not divide stop_time {self.stop_time:g} ({n:.6g} steps)")
+        return v
 
 
 def load_spec(path, overrides: Optional[Mapping] = None) -> SweepSpec:
@@ -309,9 +295,10 @@ def parse_spec(raw: Mapping, path: Optional[Path] = None) -> SweepSpec:
             system = scenarios.load(str(ssp_path), ssp_path.parent)
         except SystemSpecError as exc:
             raise SweepSpecError(f"{where}: scenario = {scenario!r}: {exc}") from None
-        kinds = ssp_parameter_kinds(system)
+        kinds = system.parameter_kinds()
     elif scenario in scenarios.SCENARIOS:
-        kinds = shipped_parameter_kinds()
+        from .loop import parameter_kinds
+        kinds = parameter_kinds()
     else:
         raise SweepSpecError(f"{where}: scenario = {scenario!r}: not a shipped scenario "
                              f"({', '.join(scenarios.SCENARIOS)}) nor an .ssp file"
@@ -374,8 +361,7 @@ def parse_spec(raw: Mapping, path: Optional[Path] = None) -> SweepSpec:
 
     for key, v in _flatten(_table(raw, "set", where), f"{where}: [set]").items():
         claim(key, "set")
-        check.value("set", key, check.key("set", key), v)
-        spec.fixed[key] = v
+        spec.fixed[key] = check.value("set", key, check.key("set", key), v)
 
     points = raw.get("points", [])
     if not isinstance(points, list) or not all(isinstance(p, dict) for p in points):
@@ -390,7 +376,7 @@ def parse_spec(raw: Mapping, path: Optional[Path] = None) -> SweepSpec:
         for key, v in flat.items():
             if i == 0:
                 claim(key, "points")
-            check.value(f"points[{i}]", key, check.key("points", key), v)
+            flat[key] = check.value(f"points[{i}]", key, check.key("points", key), v)
         spec.points.append(flat)
 
     for key, values in _flatten(_table(raw, "grid", where), f"{where}: [grid]").items():
@@ -398,9 +384,7 @@ def parse_spec(raw: Mapping, path: Optional[Path] = None) -> SweepSpec:
         kind_ = check.key("grid", key)
         if not isinstance(values, list) or not values:
             raise SweepSpecError(f"{where}: [grid] {key!r} = {values!r}: must be a non-empty list of values")
-        for v in values:
-            check.value("grid", key, kind_, v)
-        spec.grid[key] = list(values)
+        spec.grid[key] = [check.value("grid", key, kind_, v) for v in values]
 
     # a distribution is an inline table of lists ({ uniform = [a, b] }); a table of tables is an
     # instance's table ([random.actuator])
@@ -463,9 +447,7 @@ def _distribution(where: str, key: str, d, kind: str, check: _Checker) -> Distri
     if not isinstance(args, list) or not args:
         raise SweepSpecError(f"{w}: the {name} parameters must be a list")
     if name == "choice":
-        for v in args:
-            check.value("random", key, kind, v)
-        return Distribution(name, tuple(args))
+        return Distribution(name, tuple(check.value("random", key, kind, v) for v in args))
     if kind != "real":
         raise SweepSpecError(f"{w}: {key} is {'an' if kind == 'integer' else 'a'} {kind} parameter: draw it "
                              f"with {{ choice = [...] }}")
@@ -554,8 +536,9 @@ def _one_line(exc: BaseException) -> str:
 
 def _system(ssp: bytes, sha: str, overrides: Sequence[str]):
     """The SystemSpec of the SSP bytes with the overrides applied. The SSP is written once per
-    worker process to a private folder (read_ssp unpacks the FMUs next to the file); its
-    parameter names are read once too."""
+    worker process to a private folder and read once (read_ssp unpacks its FMUs into a private
+    temporary folder of their own, kept while the cached system lives: the process's life); its
+    parameter kinds are read once too."""
     from .system import apply_overrides
     if sha not in _SYSTEMS:
         import atexit
@@ -568,9 +551,9 @@ def _system(ssp: bytes, sha: str, overrides: Sequence[str]):
         path = _SSP_DIR[0] / f"{sha[:16]}.ssp"
         path.write_bytes(ssp)
         system = scenarios.load(str(path), _SSP_DIR[0])
-        _SYSTEMS[sha] = (system, system.parameter_names(), system.plant_instance())
-    system, names, plant = _SYSTEMS[sha]
-    return replace(system, parameters=apply_overrides(system.parameters, overrides, names, plant))
+        _SYSTEMS[sha] = (system, system.parameter_kinds(), system.plant_instance())
+    system, kinds, plant = _SYSTEMS[sha]
+    return replace(system, parameters=apply_overrides(system.parameters, overrides, kinds, plant))
 
 
 def _cosimulation(task: dict, ssp: bytes) -> dict:
@@ -723,13 +706,10 @@ def worker_code_version() -> str:
     return _worker_code["v"]
 
 
-_VOLATILE = re.compile(rb'\s(?:guid|generationDateAndTime)="[^"]*"')
-
-
 def ssp_version(data: bytes) -> str:
-    """A hash of an SSP's content: every member (the FMUs' members recursively), without zip
-    timestamps and the build's GUID and generation time (a rebuild of the same sources gives
-    the same version)."""
+    """A hash of an SSP's content: every member (the FMUs' members recursively) as it is, zip
+    timestamps aside (a build is reproducible, fmus/build.py: a rebuild of the same sources
+    gives the same bytes, GUID included)."""
     h = hashlib.sha256()
 
     def visit(blob: bytes):
@@ -740,7 +720,7 @@ def ssp_version(data: bytes) -> str:
                 if name.endswith(".fmu"):
                     visit(content)
                 else:
-                    h.update(_VOLATILE.sub(b"", content) if name.endswith("modelDescription.xml") else content)
+                    h.update(content)
     visit(data)
     return h.hexdigest()[:16]
 
@@ -868,11 +848,83 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+# A Dask handshake is a small dict (compression, python version, pickle protocol): a few hundred
+# bytes. A first message declaring more is not Dask (Dask itself would allocate whatever a
+# garbage length says: 3 EiB for an HTTP server's reply).
+HANDSHAKE_MAX_BYTES = 1 << 16
+
+
+def probe_scheduler(address: str, timeout: float) -> None:
+    """Check that a Dask comm answers at a tcp:// `address` within `timeout` s, before any Dask
+    code reads from it: connect (retrying a refused connection until the deadline, as Dask does
+    while a scheduler starts), read the handshake that a Dask listener sends first (8-byte
+    length, frames, msgpack) with the size bounded by HANDSHAKE_MAX_BYTES, and check it is one.
+    A SweepEngineError in one line otherwise. Other schemes (tls://, ucx://, ...) are not
+    probed: Dask's own connect timeout is all they get."""
+    import socket
+    import struct
+    if not address.startswith("tcp://"):
+        return
+    hostport = address[len("tcp://"):].rstrip("/")
+    host, _, port_text = hostport.rpartition(":")
+    host = host.strip("[]")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise SweepEngineError(f"cannot reach the Dask scheduler at {address}: expected tcp://host:port") from None
+    deadline = time.monotonic() + timeout
+    fail = lambda why: SweepEngineError(f"cannot reach the Dask scheduler at {address}: {why}")
+    while True:
+        try:
+            sock = socket.create_connection((host, port), timeout=max(0.05, deadline - time.monotonic()))
+            break
+        except ConnectionRefusedError as exc:
+            if time.monotonic() + 0.2 > deadline:
+                raise fail(f"connection refused for {timeout:g} s ({exc.strerror or exc})") from None
+            time.sleep(0.2)
+        except OSError as exc:       # unresolvable host, unreachable network, connect timeout
+            raise fail(f"{exc.strerror or type(exc).__name__} (within {timeout:g} s)") from None
+
+    def read(n: int) -> bytes:
+        data = b""
+        while len(data) < n:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise socket.timeout
+            sock.settimeout(left)
+            chunk = sock.recv(n - len(data))
+            if not chunk:
+                raise fail(f"it closed the connection without a Dask handshake (is it a Dask scheduler?)")
+            data += chunk
+        return data
+
+    with sock:
+        try:
+            (size,) = struct.unpack("Q", read(8))
+            if not 0 < size <= HANDSHAKE_MAX_BYTES:
+                raise fail(f"it does not speak Dask's protocol (its first message declares {size} bytes; a Dask "
+                           f"handshake has at most {HANDSHAKE_MAX_BYTES})")
+            body = read(size)
+        except socket.timeout:
+            raise fail(f"no Dask handshake within {timeout:g} s (is it a Dask scheduler?)") from None
+        except OSError as exc:
+            raise fail(f"{exc.strerror or type(exc).__name__} while waiting for its handshake") from None
+    try:
+        from distributed.protocol.core import loads
+        from distributed.protocol.utils import unpack_frames
+        frames, more = unpack_frames(body, partial=True)
+        info = loads(frames, deserialize=False) if not more else None
+    except Exception:                # anything that does not parse is not Dask
+        info = None
+    if not (isinstance(info, dict) and "pickle-protocol" in info):
+        raise fail("it does not speak Dask's protocol (its first message is not a Dask handshake)")
+
+
 @contextlib.contextmanager
-def connect(workers: Optional[int] = None, scheduler: Optional[str] = None, timeout: str = "20s"):
+def connect(workers: Optional[int] = None, scheduler: Optional[str] = None, timeout: str = "10s"):
     """A dask Client: to the running cluster at `scheduler` (SweepEngineError if it cannot be
-    reached within `timeout`), or to a new LocalCluster of `workers` single-threaded worker
-    processes (default: one per core)."""
+    reached, or does not answer as a Dask scheduler, within `timeout`: `probe_scheduler`), or to
+    a new LocalCluster of `workers` single-threaded worker processes (default: one per core)."""
     import logging
 
     import dask
@@ -882,6 +934,8 @@ def connect(workers: Optional[int] = None, scheduler: Optional[str] = None, time
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
                           "distributed.worker.profile.enabled": False}):
         if scheduler:
+            from dask.utils import parse_timedelta
+            probe_scheduler(scheduler, parse_timedelta(timeout, default="seconds"))
             try:
                 client = Client(scheduler, timeout=timeout)
             except OSError as exc:              # refused, unreachable, timed out

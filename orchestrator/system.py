@@ -50,33 +50,109 @@ class Connection:
         return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
 
 
-# ------------------------------------------------------------------------------ overrides
-def parse_value(text: str):
-    """'true'/'false' (any case) -> bool, else a float; a SystemSpecError otherwise."""
-    v = str(text).strip().lower()
-    if v in ("true", "false"):
-        return v == "true"
+# ------------------------------------------------------------------------------ typed values
+# The one check of a parameter value against its FMU variable's type (FMI 2.0: Real is a
+# double, Integer a 32-bit int, Boolean true/false), for every way a value comes in: `--set`
+# of `run`, `compare`, `stable-step` and `validate` (text), a sweep spec (TOML values), an SSP
+# parameter binding (text). A value that does not fit is refused, never converted: 0.7 is no
+# Integer (int() would make it 0), 0.5 and "yes" are no Boolean, true is no Real.
+INTEGER_RANGE = (-2 ** 31, 2 ** 31 - 1)          # fmi2Integer is a C int
+KIND_NAMES = {"real": "a Real", "integer": "an Integer", "boolean": "a Boolean"}
+_BOOLEAN_TEXT = {"true": True, "false": False, "1": True, "0": False}
+
+
+def _kind(kind: str) -> str:
+    k = str(kind).lower()
+    return "integer" if k == "enumeration" else k
+
+
+def _shown(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            float(text)
+            return text
+        except ValueError:
+            return repr(value)
+    return repr(value)
+
+
+def typed_value(value, kind: str):
+    """`value` (text, or a bool/int/float as TOML gives it) as the FMU variable of `kind`
+    ("Real"/"real", "Integer", "Enumeration", "Boolean") takes it: Real -> a finite float (not
+    true/false); Integer -> an int that the value equals exactly (1, 1.0, "4", "1e3"; not 1.5,
+    not true) within the 32-bit range; Boolean -> true/false/1/0 (text any case, a bool, the
+    ints 0 and 1; not 0.5, not "yes"). A SystemSpecError saying why otherwise (the caller names
+    the parameter)."""
+    k, shown = _kind(kind), _shown(value)
+    if k not in KIND_NAMES:
+        raise SystemSpecError(f"a {kind} parameter cannot be set")
+    if k == "boolean":
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, int):
+            if value in (0, 1):
+                return bool(value)
+        elif isinstance(value, str) and value.strip().lower() in _BOOLEAN_TEXT:
+            return _BOOLEAN_TEXT[value.strip().lower()]
+        raise SystemSpecError(f"{shown} is not true, false, 1 or 0")
+    if isinstance(value, bool) or (isinstance(value, str) and value.strip().lower() in ("true", "false")):
+        raise SystemSpecError(f"{shown} is not a number")
+    if isinstance(value, str):
+        text = value.strip()
+        if k == "integer":
+            try:
+                value = int(text)
+            except ValueError:
+                pass
+        if isinstance(value, str):
+            try:
+                value = float(text)
+            except ValueError:
+                raise SystemSpecError(f"{shown} is not a number") from None
+    elif not isinstance(value, (int, float)):
+        raise SystemSpecError(f"{shown} is not a number")
+    if k == "integer":
+        if isinstance(value, float):
+            if not math.isfinite(value) or not value.is_integer():
+                raise SystemSpecError(f"{shown} is not an integer")
+            value = int(value)
+        lo, hi = INTEGER_RANGE
+        if not lo <= value <= hi:
+            raise SystemSpecError(f"{shown} is beyond the 32-bit Integer range [{lo}, {hi}]")
+        return int(value)
     try:
-        x = float(text)
-    except ValueError:
-        raise SystemSpecError(f"{text!r} is not a number, true or false") from None
-    if math.isnan(x):
-        raise SystemSpecError(f"{text!r} is not a number, true or false")
+        x = float(value)
+    except OverflowError:                # an int beyond the doubles
+        raise SystemSpecError(f"{shown} is not finite") from None
+    if not math.isfinite(x):
+        raise SystemSpecError(f"{shown} is not finite")
     return x
 
 
-def parse_assignment(text: str) -> Tuple[str, str, object]:
-    """'instance.variable=value' -> (instance, variable, value), or a SystemSpecError naming it."""
+def check_value(instance: str, variable: str, value, kind: str):
+    """`typed_value`, its error naming the parameter: 'reference.profile is an Integer: 0.7 is
+    not an integer'."""
+    try:
+        return typed_value(value, kind)
+    except SystemSpecError as exc:
+        name = KIND_NAMES.get(_kind(kind), f"a {kind}")
+        raise SystemSpecError(f"{instance}.{variable} is {name}: {exc}") from None
+
+
+# ------------------------------------------------------------------------------ overrides
+def parse_assignment(text: str) -> Tuple[str, str, str]:
+    """'instance.variable=value' -> (instance, variable, value text), or a SystemSpecError
+    naming it; the value is checked against the variable's type by `apply_overrides`."""
     if "=" not in text or "." not in text.split("=", 1)[0]:
         raise SystemSpecError(f"override {text!r}: expected instance.variable=value")
     key, value = text.split("=", 1)
     inst, var = (s.strip() for s in key.split(".", 1))
     if not inst or not var:
         raise SystemSpecError(f"override {text!r}: expected instance.variable=value")
-    try:
-        return inst, var, parse_value(value)
-    except SystemSpecError as exc:
-        raise SystemSpecError(f"override {text!r}: {exc}") from None
+    return inst, var, value
 
 
 def plant_parameter_names(modes=None) -> Set[str]:
@@ -105,22 +181,27 @@ def with_plant_copies(parameters: Mapping[str, Mapping[str, object]], names: Map
 
 
 def apply_overrides(parameters: Mapping[str, Mapping[str, object]], assignments: Sequence[str],
-                    names: Mapping[str, Iterable[str]], plant: Optional[str]) -> Dict[str, Dict[str, object]]:
-    """`parameters` with the `instance.variable=value` assignments applied in order: an unknown
-    instance or variable is a SystemSpecError naming it; a plant physical parameter set on
-    `plant` is set on every component that models the plant too (module docstring)."""
+                    kinds: Mapping[str, Mapping[str, str]], plant: Optional[str]) -> Dict[str, Dict[str, object]]:
+    """`parameters` with the `instance.variable=value` assignments applied in order, each value
+    typed by `check_value` against `kinds[instance][variable]` (the FMU variable's type: what is
+    stored is what the FMU gets); an unknown instance or variable, or a value of the wrong type,
+    is a SystemSpecError naming it; a plant physical parameter set on `plant` is set on every
+    component that models the plant too (module docstring)."""
     out = {k: dict(v) for k, v in parameters.items()}
     shared = plant_parameter_names()
-    names = {k: set(v) for k, v in names.items()}
     for text in assignments:
-        inst, var, value = parse_assignment(text)
-        if inst not in names:
-            raise SystemSpecError(f"override {text!r}: no instance {inst!r} (instances: {', '.join(names)})")
-        if var not in names[inst]:
+        inst, var, raw = parse_assignment(text)
+        if inst not in kinds:
+            raise SystemSpecError(f"override {text!r}: no instance {inst!r} (instances: {', '.join(kinds)})")
+        if var not in kinds[inst]:
             raise SystemSpecError(f"override {text!r}: {inst} has no parameter {var!r}")
+        try:
+            value = check_value(inst, var, raw, kinds[inst][var])
+        except SystemSpecError as exc:
+            raise SystemSpecError(f"override {text!r}: {exc}") from None
         targets = [inst]
         if inst == plant and var in shared:
-            targets += [k for k, v in names.items() if k != plant and var in v]
+            targets += [k for k, v in kinds.items() if k != plant and var in v]
         for k in targets:
             out.setdefault(k, {})[var] = value
     return out
@@ -135,9 +216,13 @@ class SystemSpec:
     parameters: Dict[str, Dict[str, object]] = field(default_factory=dict)   # instance -> {var: value}
     stop_time: float = DEFAULT_STOP_TIME
     description: str = ""
+    # the private folder an SSP's FMUs were unpacked into (read_ssp), removed when no copy of
+    # this spec refers to it any more, or at exit
+    unpacked: Optional["_Unpacked"] = field(default=None, repr=False, compare=False)
 
-    def parameter_names(self) -> Dict[str, Set[str]]:
-        """instance -> the names of its FMU's parameters (from the model descriptions)."""
+    def parameter_kinds(self) -> Dict[str, Dict[str, str]]:
+        """instance -> {parameter: "real" / "integer" / "boolean"} of its FMU (from the model
+        descriptions; an Enumeration is an integer)."""
         from fmpy import read_model_description
         out = {}
         for inst, path in self.components.items():
@@ -145,7 +230,7 @@ class SystemSpec:
                 md = read_model_description(str(path))
             except Exception as exc:
                 raise SystemSpecError(f"component {inst}: {path} is not a readable FMU ({exc})") from None
-            out[inst] = {v.name for v in md.modelVariables if v.causality == "parameter"}
+            out[inst] = {v.name: _kind(v.type) for v in md.modelVariables if v.causality == "parameter"}
         return out
 
     def plant_instance(self) -> Optional[str]:
@@ -156,10 +241,10 @@ class SystemSpec:
         return found[0] if len(found) == 1 else None
 
     def override(self, assignments: Sequence[str]) -> "SystemSpec":
-        """Apply `instance.variable=value` overrides (numbers, true/false) in order, checked
-        against the FMUs' parameters; `plant.X` sets every component's copy of the plant's X."""
+        """Apply `instance.variable=value` overrides in order, each checked against the type of
+        the FMU's parameter (`check_value`); `plant.X` sets every component's copy of the plant's X."""
         if assignments:
-            self.parameters = apply_overrides(self.parameters, assignments, self.parameter_names(),
+            self.parameters = apply_overrides(self.parameters, assignments, self.parameter_kinds(),
                                               self.plant_instance())
         return self
 
@@ -205,52 +290,145 @@ def _stop_time(root: ElementTree.Element) -> float:
     return stop
 
 
-def read_ssp(path, fmu_dir: Optional[Path] = None) -> SystemSpec:
+# The SSP's members are unpacked only up to this many bytes in total (their declared
+# uncompressed sizes, checked before anything is read, and the bytes actually written): the
+# shipped SSPs unpack to about 12 MB. SPACEROBOT_SSP_MAX_BYTES (or read_ssp's max_bytes)
+# overrides it.
+SSP_MAX_BYTES = 256 * 2 ** 20
+SSP_MAX_BYTES_ENV = "SPACEROBOT_SSP_MAX_BYTES"
+
+
+class _Unpacked:
+    """A private temporary folder holding an SSP's FMUs (tempfile.mkdtemp: a new one for every
+    read, nothing next to the .ssp), removed when the last SystemSpec referring to it is
+    collected (dataclasses.replace keeps the reference) or at interpreter exit."""
+
+    def __init__(self):
+        import shutil
+        import tempfile
+        import weakref
+        self.folder = Path(tempfile.mkdtemp(prefix="spacerobot-ssp-"))
+        self._finalizer = weakref.finalize(self, shutil.rmtree, str(self.folder), True)
+
+    def remove(self) -> None:
+        self._finalizer()
+
+
+def ssp_max_bytes(max_bytes: Optional[int] = None) -> int:
+    """The limit on an SSP's unpacked members: `max_bytes`, else $SPACEROBOT_SSP_MAX_BYTES,
+    else SSP_MAX_BYTES."""
+    import os
+    if max_bytes is not None:
+        return int(max_bytes)
+    text = os.environ.get(SSP_MAX_BYTES_ENV)
+    if text is None:
+        return SSP_MAX_BYTES
+    try:
+        limit = int(text)
+    except ValueError:
+        limit = 0
+    if limit <= 0:
+        raise SystemSpecError(f"{SSP_MAX_BYTES_ENV}={text!r}: must be a number of bytes > 0")
+    return limit
+
+
+def _archive_member(source: str, names: Set[str], comp: str, path: Path) -> str:
+    """`source` of a component, which must name a member of the archive by a plain relative
+    path (no absolute path, drive, URI scheme, '..' or '.'), else a SystemSpecError."""
+    from pathlib import PurePosixPath
+    parts = PurePosixPath(source).parts if source else ()
+    if (not parts or source.startswith("/") or "\\" in source or ":" in source
+            or any(p in ("", ".", "..") for p in parts)):
+        raise SystemSpecError(f"component {comp}: source {source!r} is outside {path}: only FMUs inside the "
+                              f"archive are used (e.g. resources/Model.fmu)")
+    if source not in names:
+        raise SystemSpecError(f"component {comp}: {source} is not in {path}")
+    return source
+
+
+def read_ssp(path, fmu_dir: Optional[Path] = None, max_bytes: Optional[int] = None) -> SystemSpec:
     """Read an .ssp (zip with SystemStructure.ssd and resources/*.fmu): its components (the
-    FMUs extracted next to it, or taken from `fmu_dir`), connections, parameter bindings (plant
-    values copied to the components that model the plant and bind none themselves) and the
-    DefaultExperiment's stop time."""
+    archive's FMUs, unpacked into a private temporary folder that lives as long as the spec
+    (`_Unpacked`), or taken by name from `fmu_dir`), connections, parameter bindings (each
+    value checked against its FMU parameter's type, `check_value`; plant values copied to the
+    components that model the plant and bind none themselves) and the DefaultExperiment's stop
+    time. A component source outside the archive is refused, and so is an archive whose members
+    unpack to more than `ssp_max_bytes(max_bytes)`."""
     from fmpy.ssp.ssd import read_ssd
 
     path = Path(path)
     if not path.is_file():
         raise SystemSpecError(f"SSP file {path} not found")
+    limit = ssp_max_bytes(max_bytes)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+    except Exception as exc:      # not a zip
+        raise SystemSpecError(f"SSP file {path} cannot be read: {type(exc).__name__}: {exc}") from None
+    total = sum(i.file_size for i in infos)
+    if total > limit:
+        raise SystemSpecError(f"SSP file {path}: its members unpack to {total} bytes, more than the limit of "
+                              f"{limit} bytes (set {SSP_MAX_BYTES_ENV} to allow more)")
     try:
         ssd = read_ssd(str(path), validate=True)
         with zipfile.ZipFile(path) as zf:
             root = ElementTree.fromstring(zf.read("SystemStructure.ssd"))
-    except Exception as exc:      # not a zip, no SystemStructure.ssd, schema violation
+    except Exception as exc:      # no SystemStructure.ssd, schema violation
         raise SystemSpecError(f"SSP file {path} cannot be read: {type(exc).__name__}: {exc}") from None
     system = ssd.system
-    components, parameters = {}, {}
-    unpack = path.with_suffix("")
+    components, bindings = {}, []
+    names = {i.filename for i in infos}
+    unpacked = None
     with zipfile.ZipFile(path) as zf:
         for comp in system.elements:
-            source = comp.source
+            source = _archive_member(comp.source, names, comp.name, path)
             if fmu_dir is not None:
                 fmu = Path(fmu_dir) / Path(source).name
             else:
-                unpack.mkdir(exist_ok=True)
-                try:
-                    zf.extract(source, unpack)
-                except KeyError:
-                    raise SystemSpecError(f"component {comp.name}: {source} is not in {path}") from None
-                fmu = unpack / source
+                if unpacked is None:
+                    unpacked = _Unpacked()
+                fmu = unpacked.folder.joinpath(*source.split("/"))
+                if not fmu.is_file():
+                    _unpack(zf, source, fmu, limit, path)
             if not fmu.is_file():
                 raise SystemSpecError(f"component {comp.name}: FMU file {fmu} not found")
             components[comp.name] = fmu
             for binding in comp.parameterBindings:
                 for pset in binding.parameterValues:
                     for p in pset.parameters:
-                        value = {"Real": float, "Integer": int,
-                                 "Boolean": lambda s: s.strip().lower() in ("true", "1")}[p.type](p.value)
-                        parameters.setdefault(comp.name, {})[p.name] = value
+                        bindings.append((comp.name, p.name, p.value))
     connections = [Connection(c.startElement, c.startConnector, c.endElement, c.endConnector)
                    for c in system.connections]
-    spec = SystemSpec(ssd.name, components, connections, parameters, _stop_time(root),
-                      root.get("description") or "")
-    spec.parameters = with_plant_copies(parameters, spec.parameter_names(), spec.plant_instance())
+    spec = SystemSpec(ssd.name, components, connections, {}, _stop_time(root), root.get("description") or "",
+                      unpacked)
+    kinds = spec.parameter_kinds()
+    parameters: Dict[str, Dict[str, object]] = {}
+    for comp, name, text in bindings:
+        value = text       # not a parameter of the FMU: SystemSpec.check refuses it, naming it
+        if name in kinds.get(comp, {}):
+            try:
+                value = check_value(comp, name, text, kinds[comp][name])
+            except SystemSpecError as exc:
+                raise SystemSpecError(f"SSP file {path}: parameter binding {exc}") from None
+        parameters.setdefault(comp, {})[name] = value
+    spec.parameters = with_plant_copies(parameters, kinds, spec.plant_instance())
     return spec
+
+
+def _unpack(zf: zipfile.ZipFile, member: str, dest: Path, limit: int, path: Path) -> None:
+    """Copy one archive member to `dest`, counting the bytes written against `limit`."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    written = 0
+    with zf.open(member) as src, open(dest, "wb") as out:
+        while True:
+            chunk = src.read(1 << 20)
+            if not chunk:
+                break
+            written += len(chunk)
+            if written > limit:
+                raise SystemSpecError(f"SSP file {path}: {member} unpacks to more than the limit of {limit} bytes "
+                                      f"(set {SSP_MAX_BYTES_ENV} to allow more)")
+            out.write(chunk)
 
 
 def write_ssd(spec: SystemSpec, connectors: Dict[str, List[tuple]], units: Dict[str, Dict[str, int]]) -> str:
@@ -330,15 +508,16 @@ def validate_ssd(text: str) -> List[str]:
 
 
 def pack_ssp(ssd_file: Path, fmu_dir: Path, out: Path) -> Path:
-    """Zip an SSD with the FMUs it references into an .ssp."""
+    """Zip an SSD with the FMUs it references into an .ssp, reproducibly (fixed member order,
+    timestamps and permissions: fmus/build_cache.py)."""
     import re
+    from fmus.build_cache import write_zip
     text = Path(ssd_file).read_text()
     out.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("SystemStructure.ssd", text)
-        for source in sorted(set(re.findall(r'source="(resources/[^"]+\.fmu)"', text))):
-            fmu = Path(fmu_dir) / Path(source).name
-            if not fmu.is_file():
-                raise SystemSpecError(f"{ssd_file}: {fmu} not built")
-            zf.write(fmu, source)
-    return out
+    members = [("SystemStructure.ssd", text.encode(), zipfile.ZIP_DEFLATED)]
+    for source in sorted(set(re.findall(r'source="(resources/[^"]+\.fmu)"', text))):
+        fmu = Path(fmu_dir) / Path(source).name
+        if not fmu.is_file():
+            raise SystemSpecError(f"{ssd_file}: {fmu} not built")
+        members.append((source, fmu.read_bytes(), zipfile.ZIP_DEFLATED))
+    return write_zip(out, members)

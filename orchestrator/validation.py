@@ -236,8 +236,10 @@ class RunFailed(RuntimeError):
 
 def parse_parameters(md, assignments: Sequence[str]) -> Dict[str, object]:
     """`name=value` strings -> {parameter: typed value}, checked against the model description
-    (a ValueError naming an unknown name, a variable that is no parameter, a bad value)."""
-    from .system import parse_value
+    (a ValueError naming an unknown name, a variable that is no parameter, a value that is not
+    of the parameter's type: the one check of every override, orchestrator/system.py
+    `check_value`)."""
+    from .system import SystemSpecError, check_value
     variables = {v.name: v for v in md.modelVariables}
     out = {}
     for text in assignments:
@@ -252,20 +254,9 @@ def parse_parameters(md, assignments: Sequence[str]) -> Dict[str, object]:
         if v.causality != "parameter":
             raise ValueError(f"--set {text!r}: {name} is an {v.causality} of {md.modelName}, not a parameter")
         try:
-            value = parse_value(raw)
-        except ValueError as exc:
+            out[name] = check_value(md.modelName, name, raw, v.type)
+        except SystemSpecError as exc:
             raise ValueError(f"--set {text!r}: {exc}") from None
-        if v.type == "Boolean":
-            if not isinstance(value, bool) and value not in (0.0, 1.0):
-                raise ValueError(f"--set {text!r}: {name} is Boolean: true or false")
-            value = bool(value)
-        elif v.type == "Integer":
-            if isinstance(value, bool) or not float(value).is_integer():
-                raise ValueError(f"--set {text!r}: {name} is an Integer")
-            value = int(value)
-        elif isinstance(value, bool):
-            raise ValueError(f"--set {text!r}: {name} is Real: a number")
-        out[name] = value
     return out
 
 
@@ -609,15 +600,16 @@ def attach(path: Path, files: Mapping[str, str]) -> None:
             zf.writestr(f"{FOLDER}/{name}", text)
 
 
-def attach_references(fmu_dir, quiet: bool = False) -> Dict[str, Reference]:
+def attach_references(fmu_dir, quiet: bool = False, code: Optional[dict] = None) -> Dict[str, Reference]:
     """Generate every FMU's reference (the closed-loop recording first, on the FMUs as built),
     append it to the FMU, then check the FMU: it loads, `fmpy validate` is clean and it passes
-    its own reference on its default path. Called by `spacerobot build` (orchestrator/runs.py)."""
+    its own reference on its default path. Called by `spacerobot build` (orchestrator/runs.py),
+    which passes the code version it keys its build cache on (default `_code_version()`)."""
     fmu_dir = Path(fmu_dir)
     paths = {m: fmu_dir / f"{m}.fmu" for m in MODELS}
     mds = {m: read_fmu(p) for m, p in paths.items()}
     histories, loop = record_closed_loop(fmu_dir)
-    code = _code_version()
+    code = code if code is not None else _code_version()
     loop_text = (f"the input history recorded at every 1 ms step of a closed-loop co-simulation of "
                  f"{CLOSED_LOOP_SCENARIO} (our master, Gauss-Seidel) from t = 0 to "
                  f"{CLOSED_LOOP_STEPS * STEP:g} s: the initial transient and the hunting about the set-point")
@@ -709,6 +701,28 @@ def load_reference(path: Path, md, reference_dir: Optional[Path]) -> Tuple[Refer
     return Reference.load(model, texts.get, f"{path.name}:{FOLDER}"), f"{FOLDER}/ in the FMU"
 
 
+def reference_gaps(md, ref: Reference) -> List[str]:
+    """What the reference lacks to check every output of the model description: a column of
+    <Model>_ref.csv and, when the FMU has direct feedthrough (or the reference says it was made
+    with them), the after-step file and each of its columns. One line each (empty: complete)."""
+    m = ref.model
+    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+    gaps = []
+    missing = [n for n in outputs if n not in ref.expected.names]
+    if missing:
+        gaps.append(f"{m}_ref.csv has no column for the output(s) {', '.join(missing)}")
+    needs_after = "outputs_after_step" in ref.made or any(u.dependencies for u in md.outputs)
+    if ref.after_step is None:
+        if needs_after:
+            gaps.append(f"{m}_ref_after_step.csv is missing (the FMU has direct feedthrough: its reference "
+                        f"includes the outputs read right after each doStep)")
+    else:
+        missing = [n for n in outputs if n not in ref.after_step.names]
+        if missing:
+            gaps.append(f"{m}_ref_after_step.csv has no column for the output(s) {', '.join(missing)}")
+    return gaps
+
+
 def substeps_for(step: Optional[float], reference_step: float) -> int:
     """How many communication steps of `step` make one reference step (it must divide it)."""
     if step is None:
@@ -763,6 +777,10 @@ def validate(fmu, sets: Sequence[str] = (), step: Optional[float] = None, refere
                                  else f"{len(mismatches)} difference(s) from the shipped interface"))
     for p in mismatches:
         say(f"  {p}")
+    gaps = reference_gaps(md, ref)
+    say("reference files: " + ("every output in each" if not gaps else f"{len(gaps)} problem(s)"))
+    for g in gaps:
+        say(f"  {g}")
     tol = tolerance_for(md.modelName, m == 1)
     checks, after, failure, run = [], [], None, None
     try:
@@ -800,7 +818,7 @@ def validate(fmu, sets: Sequence[str] = (), step: Optional[float] = None, refere
         say(failure)
     failed = [c.name for c in checks if not c.passed]
     failed_after = [c.name for c in after if not c.passed]
-    why = ([failure] if failure else []) + ([f"outputs out of tolerance: {', '.join(failed)}"] if failed else []) \
+    why = gaps + ([failure] if failure else []) + ([f"outputs out of tolerance: {', '.join(failed)}"] if failed else []) \
         + ([f"after-step outputs out of tolerance: {', '.join(failed_after)}"] if failed_after else []) \
         + (["the model description differs from the shipped one"] if mismatches else []) \
         + (["fmpy validate found problems"] if problems else [])

@@ -85,6 +85,8 @@ class CompiledPlant:
         self._acc.argtypes = (ctypes.c_void_p,) * 5
         self._mc = lib.sr_plant_mass_c
         self._mc.argtypes = (ctypes.c_void_p,) * 5
+        self._invariants = lib.sr_plant_invariants
+        self._invariants.argtypes = (ctypes.c_void_p,) * 3
         self._a = np.empty(N)
 
     def accelerations(self, x, v, tau) -> np.ndarray:
@@ -128,6 +130,22 @@ class CompiledPlant:
             raise native.KernelArrayError("kernel arrays y and scratch: the same array (they may not alias)")
         return (self._rk4_step, self._sp, chk("y", y, n, True), chk("tau", tau, self.model.layout.n_q),
                 chk("bound", bound, n), chk("scratch", scratch, n, True))
+
+
+    def bind_invariants(self, y, out):
+        """(sr_plant_invariants, struct, y, out pointers) for the FMU's fixed arrays, checked here
+        once: `call(sp, py, pout)` writes the energy and the angular momentum of y (2N) into out
+        (2), as model.energy and model.angular_momentum (tests/test_kernels.py)."""
+        chk = native.checked
+        return (self._invariants, self._sp, chk("y", y, 2 * self.N), chk("out", out, 2, True))
+
+    def invariants(self, y) -> tuple:
+        """(energy, angular momentum) at y = [x; v]."""
+        y = np.ascontiguousarray(y, dtype=float)
+        out = np.empty(2)
+        call, sp, py, pout = self.bind_invariants(y, out)
+        call(sp, py, pout)
+        return float(out[0]), float(out[1])
 
 
 def plant_kernel(model) -> Optional[CompiledPlant]:

@@ -40,6 +40,8 @@ SUBSTEP_FRACTION = 0.035
 # The top frequency moves with the relative joint angles (paper configuration: 502 rad/s at
 # q(0), 538 rad/s with the arm straight); the margin keeps omega h <= SUBSTEP_FRACTION over that range.
 FREQUENCY_MARGIN = 1.25
+# The substep count of one communication step is a C int in the kernel (plant/kernel.c).
+MAX_SUBSTEPS = 2 ** 31 - 1
 
 
 class PlantIntegrator:
@@ -72,6 +74,9 @@ class PlantIntegrator:
         if h == self._h_sub[0]:
             return self._h_sub[1]
         n = max(1, math.ceil(h / self.h_max - 1e-9))
+        if n > MAX_SUBSTEPS:
+            raise ValueError(f"communication step {h!r} needs {n} RK4 substeps of {self.h_max:.3g} s "
+                             f"(substep_fraction), more than the kernel's {MAX_SUBSTEPS}: use a smaller step")
         self._h_sub = (h, n)
         return n
 

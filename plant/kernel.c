@@ -169,6 +169,31 @@ SR_EXPORT int sr_plant_mass_c(const sr_plant *P, const double *x, const double *
     return 0;
 }
 
+/* The invariants the FMU outputs at y = [x; v], into out[2]: the total energy
+ * v'Mv/2 + x'Kx/2 (Eqs. 6-7) and the angular momentum about the centre of mass, (M v)_0 (the
+ * momentum conjugate to the base angle: rotating the whole robot changes q0 alone). */
+SR_EXPORT int sr_plant_invariants(const sr_plant *P, const double *y, double *out)
+{
+    const int N = P->N;
+    const double *x = y, *v = y + N;
+    double *M = scratch(P), *c = M + N * N;
+    double kinetic = 0.0, potential = 0.0, p0 = 0.0;
+    int i, j;
+    mass_and_velocity_terms(P, x, v, M, c);
+    for (i = 0; i < N; i++) {
+        double p = 0.0;
+        for (j = 0; j < N; j++)
+            p += M[i * N + j] * v[j];
+        if (i == 0)
+            p0 = p;
+        kinetic += v[i] * p;
+        potential += P->k_diag[i] * x[i] * x[i];
+    }
+    out[0] = 0.5 * kinetic + 0.5 * potential;
+    out[1] = p0;
+    return 0;
+}
+
 static int accelerations(const sr_plant *P, const double *x, const double *v, const double *tau,
                          double *acc, double *M)
 {

@@ -7,7 +7,17 @@ from typing import Tuple
 from . import table1
 from .fmu_parameters import FmuParameter, ParameterError, ParameterTable, check_finite
 
-__all__ = ["ParameterError", "PlantParameters", "StateLayout", "plant_table"]
+__all__ = ["MAGNITUDE_LIMIT", "ParameterError", "PlantParameters", "StateLayout", "plant_table"]
+
+# Every physical parameter (SI units) is at most this large and, where it must be > 0, at least
+# its inverse: a value outside is refused naming the FMU parameter. Table 1's values lie between
+# 1 and 500; the model raises them to high powers (the mode shapes' integrals over a link, EI /
+# l^3), and beyond the range its matrices overflow (l1 = 1e300: overflow in the mode shapes'
+# Gram matrix, RuntimeWarnings, then "array must not contain infs or NaNs"; l1 = 1e100: NaN).
+# This bounds overflow only: inside the range an extreme value can still leave no usable model
+# (l1 = 1e9: the mass matrix is numerically singular, a LinAlgError at initialization; k_chi =
+# 1e12: a top frequency beyond the substep limit, plant/setup.py MAX_SUBSTEP_RATE).
+MAGNITUDE_LIMIT = 1e12
 
 
 def _as_tuple(value, name: str, length: int, cast=float) -> tuple:
@@ -86,6 +96,18 @@ class PlantParameters:
             for i, v in enumerate(getattr(self, name)):
                 if v < 0:
                     raise ParameterError(name, v, "must be >= 0", index=i)
+        big, small = MAGNITUDE_LIMIT, 1.0 / MAGNITUDE_LIMIT
+        for name in ("l0", "m0", "J0", "k_chi", "lengths", "rho", "EI", "hub_mass", "hub_inertia", "modal_damping"):
+            value = getattr(self, name)
+            for i, v in enumerate(value if isinstance(value, tuple) else (value,)):
+                index = i if isinstance(value, tuple) else None
+                if v > big:
+                    raise ParameterError(name, v, f"must be at most {big:g} (plant/parameters.py MAGNITUDE_LIMIT: "
+                                                  f"beyond, the model's matrices overflow)", index=index)
+                if 0 < v < small and name not in ("hub_mass", "hub_inertia", "modal_damping"):
+                    raise ParameterError(name, v, f"must be at least {small:g} (plant/parameters.py "
+                                                  f"MAGNITUDE_LIMIT: below, the model's matrices overflow)",
+                                         index=index)
 
     @classmethod
     def for_structure(cls, modes, **overrides) -> "PlantParameters":

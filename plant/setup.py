@@ -15,7 +15,7 @@ import numpy as np
 
 from . import table1
 from .fmu_parameters import FmuParameter, ParameterError, ParameterTable, check_finite
-from .integrator import SUBSTEP_FRACTION, PlantIntegrator
+from .integrator import FREQUENCY_MARGIN, SUBSTEP_FRACTION, PlantIntegrator
 from .model import SpaceRobotModel
 from .parameters import PlantParameters, StateLayout, plant_table
 
@@ -25,6 +25,13 @@ from .parameters import PlantParameters, StateLayout, plant_table
 DEFLECTION_LIMIT = 0.5
 # A state this large means the integration has diverged (the plant has no such motion).
 DIVERGENCE_LIMIT = 1e6
+# At most this many RK4 substeps per simulated second (omega_max / substep_fraction, the
+# integrator's rate; plant/integrator.py): the default fraction needs 1.8e4 in the paper
+# configuration, so the limit admits fractions down to ~1/500 of the default (0.035 -> 6.3e-5),
+# about 20 s of computing per simulated second. A smaller fraction, or parameters whose top
+# frequency needs more, is refused at initialization naming substep_fraction: its substep count
+# would otherwise overflow the kernel's C int (1e-300 made it 0, and the plant never moved).
+MAX_SUBSTEP_RATE = 1e7
 
 
 def initial_positions(modes) -> Tuple[float, ...]:
@@ -132,8 +139,14 @@ def plant_build(params: PlantParameters, setup: PlantSetup, compiled: bool | Non
     x_ref = np.where(np.arange(lay.n) < lay.n_q, setup.x0, 0.0)
     integrator = PlantIntegrator(model, x_ref=x_ref, substep_fraction=setup.substep_fraction,
                                  compiled=False if compiled is False else None)
+    rate = integrator.omega_max / setup.substep_fraction
+    if not rate <= MAX_SUBSTEP_RATE:
+        raise ParameterError("setup.substep_fraction", setup.substep_fraction,
+                             f"needs {rate:.3g} RK4 substeps per simulated second (top natural frequency "
+                             f"{integrator.omega_max / FREQUENCY_MARGIN:.4g} rad/s x margin {FREQUENCY_MARGIN:g}), "
+                             f"more than the limit {MAX_SUBSTEP_RATE:g} (plant/setup.py MAX_SUBSTEP_RATE)")
     return PlantBuild(params, setup, model, integrator, bound[lay.n_q:], state_bound)
 
 
-__all__ = ["DEFLECTION_LIMIT", "DIVERGENCE_LIMIT", "PlantSetup", "PlantBuild", "build_plant", "plant_build",
+__all__ = ["DEFLECTION_LIMIT", "DIVERGENCE_LIMIT", "MAX_SUBSTEP_RATE", "PlantSetup", "PlantBuild", "build_plant", "plant_build",
            "plant_fmu_table", "initial_positions"]

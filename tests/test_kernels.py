@@ -69,6 +69,21 @@ def test_plant_right_hand_side_matches_numpy(name):
     assert worst < 1e-12, worst
 
 
+@pytest.mark.parametrize("name", list(PLANTS))
+def test_plant_invariants_match_the_models_energy_and_angular_momentum(name):
+    """The FMU's energy and angular_momentum outputs come from sr_plant_invariants: against the
+    model's energy and its angular momentum integrated over the mass distribution (not from M),
+    to 1e-12 of their magnitude (measured 1e-15: round-off of sums of about N^2 terms)."""
+    model = SpaceRobotModel(PLANTS[name])
+    kernel = CompiledPlant(model, PLANT_LIB)
+    for x, v, _ in _random_states(model, np.random.default_rng(5), n=30):
+        energy, momentum = kernel.invariants(np.r_[x, v])
+        assert abs(energy - model.energy(x, v)) <= 1e-12 * abs(model.energy(x, v))
+        L = model.angular_momentum(x, v)
+        scale = np.abs(model.mass_matrix(x) @ v).max()     # (|L| itself may be near 0 by chance)
+        assert abs(momentum - L) <= 1e-12 * scale, (momentum, L)
+
+
 @pytest.mark.parametrize("h", [5e-5, 1e-3])
 @pytest.mark.parametrize("name", ["paper", "hubs and damping"])
 def test_plant_step_matches_numpy(name, h):

@@ -98,11 +98,13 @@ BAD_SPECS = [
     (dict(scenario="paper_wAFA", grid={"actuatr.b_r1": [1.0]}), "[grid] 'actuatr.b_r1': no instance 'actuatr'"),
     (dict(scenario="paper_wAFA", grid={"actuator.b_r9": [1.0]}), "actuator has no parameter 'b_r9'"),
     (dict(scenario="paper_wAFA", grid={"b_r1": [1.0]}), "expected instance.variable"),
-    (dict(scenario="paper_wAFA", grid={"actuator.b_r1": ["a"]}), "'actuator.b_r1' = 'a': must be a finite number"),
+    (dict(scenario="paper_wAFA", grid={"actuator.b_r1": ["a"]}), "'actuator.b_r1' = 'a': actuator.b_r1 is a Real: 'a' is not a number"),
     (dict(scenario="paper_wAFA", grid={"actuator.b_r1": []}), "must be a non-empty list"),
     (dict(scenario="paper_wAFA", grid={"actuator.b_r1": 3.0}), "must be a non-empty list"),
-    (dict(scenario="paper_wAFA", grid={"slow_controller.use_approximator": [1]}), "must be true or false"),
-    (dict(scenario="paper_wAFA", grid={"slow_controller.n_rules": [2.5]}), "must be an integer"),
+    (dict(scenario="paper_wAFA", grid={"slow_controller.use_approximator": [0.5]}),
+     "slow_controller.use_approximator is a Boolean: 0.5 is not true, false, 1 or 0"),
+    (dict(scenario="paper_wAFA", grid={"slow_controller.n_rules": [2.5]}),
+     "slow_controller.n_rules is an Integer: 2.5 is not an integer"),
     (dict(scenario="paper_wAFA", grid={"algorithm": ["euler"]}), "must be one of gauss-seidel, jacobi"),
     (dict(scenario="paper_wAFA", stop_time=1.0, grid={"step": [3e-4]}), "does not divide stop_time 1"),
     (dict(scenario="paper_wAFA", stop_time=1.0, step=3e-4), "does not divide stop_time 1"),
@@ -133,7 +135,7 @@ BAD_SPECS = [
      "[follow] 'actuator.b_r2' = 'actuator.b_r3': not a key of [grid], [random] or [[points]]"),
     (dict(scenario="paper_wAFA", points=[{"actuator.b_r1": 1.0}, {"actuator.b_r2": 1.0}]),
      "every point must set the same keys"),
-    (dict(scenario="paper_wAFA", set={"plant.l1": "long"}), "[set] 'plant.l1' = 'long': must be a finite number"),
+    (dict(scenario="paper_wAFA", set={"plant.l1": "long"}), "[set] 'plant.l1' = 'long': plant.l1 is a Real: 'long' is not a number"),
     (dict(scenario="paper_wAFA", algorithm="jacobi", grid={"algorithm": ["gauss-seidel"]}),
      "algorithm is given at the top and as a design key"),
     (dict(scenario="paper_wAFA", set={"step": 1e-3}), "'step' cannot be in [set]"),
@@ -230,24 +232,26 @@ def test_cache_key_is_the_point_and_the_versions():
     assert make_task(b, design(b)[0], "c", None, None)["overrides"] == ["slow_controller.use_approximator=false"]
 
 
-def test_ssp_version_ignores_the_build_stamp_and_sees_the_content():
+def test_ssp_version_ignores_zip_timestamps_and_sees_every_byte_of_the_content():
+    # builds are reproducible (tests/test_build_cache.py): the GUID is content, not a stamp
     import io
     import zipfile
 
-    def ssp(md: str, code: str) -> bytes:
+    def ssp(md: str, code: str, when=(2026, 1, 1, 0, 0, 0)) -> bytes:
         fmu = io.BytesIO()
         with zipfile.ZipFile(fmu, "w") as z:
-            z.writestr("modelDescription.xml", md)
-            z.writestr("resources/model.py", code)
+            z.writestr(zipfile.ZipInfo("modelDescription.xml", when), md)
+            z.writestr(zipfile.ZipInfo("resources/model.py", when), code)
         out = io.BytesIO()
         with zipfile.ZipFile(out, "w") as z:
-            z.writestr("SystemStructure.ssd", "<ssd/>")
-            z.writestr("resources/A.fmu", fmu.getvalue())
+            z.writestr(zipfile.ZipInfo("SystemStructure.ssd", when), "<ssd/>")
+            z.writestr(zipfile.ZipInfo("resources/A.fmu", when), fmu.getvalue())
         return out.getvalue()
-    md = '<fmiModelDescription modelName="A" guid="{g}" generationDateAndTime="{d}"/>'
-    v = sweep.ssp_version(ssp(md.format(g="1", d="2026-01-01"), "x = 1"))
-    assert sweep.ssp_version(ssp(md.format(g="2", d="2026-02-02"), "x = 1")) == v
-    assert sweep.ssp_version(ssp(md.format(g="1", d="2026-01-01"), "x = 2")) != v
+    md = '<fmiModelDescription modelName="A" guid="{g}"/>'
+    v = sweep.ssp_version(ssp(md.format(g="1"), "x = 1"))
+    assert sweep.ssp_version(ssp(md.format(g="1"), "x = 1", (2027, 2, 2, 0, 0, 0))) == v
+    assert sweep.ssp_version(ssp(md.format(g="2"), "x = 1")) != v
+    assert sweep.ssp_version(ssp(md.format(g="1"), "x = 2")) != v
 
 
 def test_code_version_covers_the_evaluation_section_only_of_this_module():
@@ -257,6 +261,7 @@ def test_code_version_covers_the_evaluation_section_only_of_this_module():
 
 
 # ------------------------------------------------------------------------------ the metrics
+@pytest.mark.slow
 def test_cosimulation_metrics_are_the_reports(client, build_dir):
     """One point equals orchestrator/report.py `metrics` of the same co-simulation (report's
     window for a 2 s run: its last 2 s = [0, 2] s): the same numbers to the last bit, since both
@@ -299,6 +304,7 @@ def test_a_point_failure_is_its_row():
 
 
 # ------------------------------------------------------------------------------ the engine
+@pytest.mark.slow
 def test_local_cluster_sweep_cache_and_outputs(client, tmp_path):
     """2 worker processes; then the same sweep again reuses every point; then a client with
     another code version does not reuse them, and the workers refuse the points (they run other
@@ -348,6 +354,41 @@ def test_failed_points_are_recorded_and_the_sweep_goes_on(client, build_dir, tmp
     assert math.isnan(diverged["e_max_q1"])                              # the window was not reached
 
 
+@pytest.mark.slow
+def test_a_cached_point_survives_a_rebuild_into_a_fresh_folder(client, build_dir, fmu_dir, tmp_path):
+    """docs/sweeps.md: the cache key covers the FMUs' content as built, and builds are
+    reproducible, so a rebuild of the same sources into another folder keeps the cache. A
+    co-simulation point computed with the session's build (fmus/build.py `build_all`, SSPs packed
+    by scenarios.build_ssps) is reused, not recomputed, by the same sweep run on a fresh build of
+    the same sources in another folder (whose SSP is the same bytes); a build that differs (the
+    FMUs without their compiled kernels) is not reused."""
+    from fmus.build import build_all
+    from orchestrator import scenarios
+
+    def fresh_build(name, **options):
+        folder = tmp_path / name
+        build_all(out_dir=folder / "fmus", quiet=True, validate=False, **options)
+        scenarios.build_ssps(folder / "fmus", folder / "ssp", names=["practical_wAFA"])
+        return folder
+
+    s = spec_of(scenario="practical_wAFA", stop_time=0.01, grid={"actuator.b_r1": [5.0]})
+    out = tmp_path / "sweep"
+    first = run_sweep(s, out, client=client, build_dir=build_dir, build_fmus=False, progress=False, plots=False)
+    assert (first.computed, first.reused, first.failed) == (1, 0, 0)
+
+    rebuilt = fresh_build("rebuilt")
+    assert (rebuilt / "ssp" / "practical_wAFA.ssp").read_bytes() == (build_dir / "ssp" / "practical_wAFA.ssp").read_bytes()
+    again = run_sweep(s, out, client=client, build_dir=rebuilt, build_fmus=False, progress=False, plots=False)
+    assert (again.computed, again.reused, again.failed) == (0, 1, 0)
+    assert rows(again.table).equals(rows(first.table))
+
+    other = fresh_build("numpy_only", compile_kernels=False)
+    changed = run_sweep(s, out, client=client, build_dir=other, build_fmus=False, progress=False, plots=False)
+    assert (changed.computed, changed.reused) == (1, 0)
+    assert len(list((out / "points").glob("*.json"))) == 2
+
+
+@pytest.mark.slow
 def test_a_crashing_worker_is_replaced_and_its_point_retried_once(client, hooks, tmp_path):
     """`_test.crash`: "always" kills its worker process twice (the nanny replaces it each time):
     a failed row, not cached; "once" dies on the first attempt and succeeds on the retry."""

@@ -115,14 +115,20 @@ def test_files_time_first_full_precision(kit, model):
     assert ("compiled_kernels" in readme) == (model != "Reference")
 
 
+# docs/validation.md's table, in seconds, written out here (not PLANT_PULSES, which made them)
+DOCUMENTED_PULSES = [("tau1", 0.02, 0.10, 2.0), ("tau2", 0.04, 0.08, -1.0), ("tau0", 0.12, 0.16, 0.5),
+                     ("tau1", 0.18, 0.22, -2.0), ("tau2", 0.22, 0.28, 1.5)]
+
+
 def test_plant_inputs_are_the_documented_pulses(kit):
     _, refs = kit
     inputs = refs["SpaceRobotPlant"].inputs
-    want = np.zeros_like(inputs.values)
-    for name, first, end, amplitude in validation.PLANT_PULSES:
-        want[first:end, inputs.names.index(name)] += amplitude
+    assert inputs.names == ["tau0", "tau1", "tau2"] and len(inputs.time) == 301
+    t = inputs.time
+    want = np.zeros((len(t), 3))
+    for name, start, end, amplitude in DOCUMENTED_PULSES:
+        want[(t >= start - 1e-9) & (t < end - 1e-9), inputs.names.index(name)] += amplitude
     assert np.array_equal(inputs.values, want)
-    assert {n for n, *_ in validation.PLANT_PULSES} == {"tau0", "tau1", "tau2"}
 
 
 def test_actuator_sees_every_region_and_both_boundaries(kit):
@@ -166,7 +172,9 @@ def test_every_fmu_passes_its_reference(kit, model, sets):
 
 
 @pytest.mark.parametrize("model,setting,outputs", [
-    ("SpaceRobotPlant", "l1=4", ["q1", "q2", "xi1_1", "xi2_1", "chi", "energy"]),
+    ("SpaceRobotPlant", "l1=4", ["q1", "q2", "xi1_1", "xi2_1", "chi", "energy", "q0", "xi1_2", "xi2_2",
+                                 "dq0", "dq1", "dq2", "dxi1_1", "dxi1_2", "dxi2_1", "dxi2_2", "dchi",
+                                 "angular_momentum"]),          # all 18 outputs (docs/validation.md)
     ("SlowController", "c1=12", ["tau_c0", "tau_c1", "tau_c2"]),
 ])
 def test_changed_parameter_fails_naming_the_outputs(kit, capsys, model, setting, outputs):
@@ -262,8 +270,8 @@ def test_reference_dir_for_an_fmu_without_references(fmu_dir, reference_files, c
     (["{dir}/missing.fmu"], "no such FMU file"),
     (["{fmu}", "--set", "l9=3"], "SpaceRobotPlant has no parameter 'l9'"),
     (["{fmu}", "--set", "q0=3"], "q0 is an output of SpaceRobotPlant, not a parameter"),
-    (["{fmu}", "--set", "l1=abc"], "'abc' is not a number, true or false"),
-    (["{fmu}", "--set", "compiled_kernels=2"], "compiled_kernels is Boolean: true or false"),
+    (["{fmu}", "--set", "l1=abc"], "SpaceRobotPlant.l1 is a Real: 'abc' is not a number"),
+    (["{fmu}", "--set", "compiled_kernels=2"], "SpaceRobotPlant.compiled_kernels is a Boolean: 2 is not true, false, 1 or 0"),
     (["{fmu}", "--set", "l1"], "expected name=value"),
     (["{fmu}", "--step", "3e-4"], "must divide the reference's step 0.001"),
     (["{fmu}", "--step", "0"], "--step 0.0: must be > 0"),
