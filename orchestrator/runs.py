@@ -57,14 +57,20 @@ def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = 
     fmus_built = force or not all(manifest.fresh(name, key) for name, key in keys.items())
     if fmus_built:
         why = "--force" if force else manifest.why_stale(
-            keys, own, "the references' inputs changed (orchestrator modules, versions or git state)")
+            keys, own, "the references' inputs changed (orchestrator modules or versions)")
         manifest.forget()
-        fmu_build.build_all(out_dir=fmu_dir, quiet=quiet, compile_kernels=compile_kernels)
-        validation.attach_references(fmu_dir, quiet=quiet, code=code)
-        for name, key in keys.items():      # the appended references with fixed timestamps too
-            build_cache.write_zip(fmu_dir / name, build_cache.read_members(fmu_dir / name))
-            manifest.record(name, key, inputs=own[name])
-        manifest.save()
+        # Ctrl-C deferred: the references run FMUs in this process (an interrupt must not land
+        # inside an FMU call), and a build it touched is never recorded: SIGINT reaches the
+        # compiler too, and a killed compiler would otherwise leave numpy-only FMUs cached.
+        with deferred_sigint() as interrupt:
+            fmu_build.build_all(out_dir=fmu_dir, quiet=quiet, compile_kernels=compile_kernels)
+            if not interrupt.requested:
+                validation.attach_references(fmu_dir, quiet=quiet, code=code)
+            if not interrupt.requested:
+                for name, key in keys.items():      # the appended references with fixed timestamps too
+                    build_cache.write_zip(fmu_dir / name, build_cache.read_members(fmu_dir / name))
+                    manifest.record(name, key, inputs=own[name])
+                manifest.save()
         done.append(f"{len(keys)} FMUs built ({why})")
     ssds = {f"{name}.ssp": scenarios.SSD_DIR / f"{name}.ssd" for name in scenarios.SCENARIOS}
     ssp_keys = {name: build_cache.digest(ssd, keys) for name, ssd in ssds.items()}

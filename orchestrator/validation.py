@@ -512,16 +512,13 @@ class Reference:
 
 
 def _code_version() -> dict:
-    """Versions (orchestrator/runs.py) and whether the checkout had uncommitted changes."""
-    from .runs import REPO, versions
-    out = versions()
-    try:
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        out["git_uncommitted_changes"] = bool(dirty)
-    except (OSError, subprocess.SubprocessError) as exc:
-        out["git_uncommitted_changes"] = f"unknown ({type(exc).__name__})"
-    return out
+    """What made the references: the versions of Python and the libraries (orchestrator/runs.py
+    `versions`) without the git commit; `attach_references` adds the five FMUs' GUIDs, which are
+    digests of their content (fmus/build.py `content_guid`). Never the commit or the state of the
+    checkout: an FMU's bytes depend on its content alone (the same sources give the same FMU in
+    any clone, at any commit; the build cache and the sweep's point cache rely on it)."""
+    from .runs import versions
+    return {k: v for k, v in versions().items() if k != "git"}
 
 
 def make_reference(path: Path, md, inputs: Table, signal: str, source: dict, code: dict) -> Reference:
@@ -576,8 +573,8 @@ def readme(ref: Reference) -> str:
 
 Inputs: {made['inputs']}
 
-Expected outputs: this FMU at its default parameters{switch}, built from spacerobot-fmi
-git {code.get('git')} (uncommitted changes: {code.get('git_uncommitted_changes')}) with Python
+Expected outputs: this FMU at its default parameters{switch}, built by spacerobot-fmi
+{code.get('spacerobot-fmi')} (GUID {made['guid']}, a digest of the FMU's content) with Python
 {code.get('python')}, numpy {code.get('numpy')}, scipy {code.get('scipy')}, fmpy {code.get('fmpy')}.
 Full precision: every value is the shortest text that reads back as the same double.
 
@@ -609,7 +606,7 @@ def attach_references(fmu_dir, quiet: bool = False, code: Optional[dict] = None)
     paths = {m: fmu_dir / f"{m}.fmu" for m in MODELS}
     mds = {m: read_fmu(p) for m, p in paths.items()}
     histories, loop = record_closed_loop(fmu_dir)
-    code = code if code is not None else _code_version()
+    code = {**(code if code is not None else _code_version()), "fmus": {m: mds[m].guid for m in MODELS}}
     loop_text = (f"the input history recorded at every 1 ms step of a closed-loop co-simulation of "
                  f"{CLOSED_LOOP_SCENARIO} (our master, Gauss-Seidel) from t = 0 to "
                  f"{CLOSED_LOOP_STEPS * STEP:g} s: the initial transient and the hunting about the set-point")

@@ -543,12 +543,21 @@ def test_shipped_study_and_its_quick_variant_agree(name):
 
 
 def test_fidelity_check_runs_the_fidelity_studys_points():
-    """fidelity_check.toml's points are samples of fidelity.toml (its design, the same values)."""
+    """fidelity_check.toml's points are samples of fidelity.toml (its design, the same values to
+    1e-12 relative: a log-uniform draw goes through numpy's SIMD log/exp, which differ by an ulp
+    between numpy versions and CPUs; measured: fuzzy_width 3.1953617302100517 written, ...052
+    drawn with numpy 2.4 here)."""
     check = load_spec(sweep.spec_path("fidelity_check"))
     drawn = [{k: v for k, v in p.values.items() if k != sweep.APPROXIMATOR_KEY}
              for p in design(load_spec(sweep.spec_path("fidelity")))]
+
+    def same(a, b):
+        return a.keys() == b.keys() and all(
+            a[k] == b[k] if isinstance(a[k], (bool, str)) else float(a[k]) == pytest.approx(float(b[k]), rel=1e-12)
+            for k in a)
+
     for p in check.points:
-        assert p in drawn
+        assert any(same(p, d) for d in drawn), p
 
 
 @pytest.mark.slow

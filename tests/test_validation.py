@@ -107,7 +107,8 @@ def test_files_time_first_full_precision(kit, model):
             assert np.array_equal(back.time, np.arange(len(back.time)) * validation.STEP)
         made = json.loads(zf.read(f"{validation.FOLDER}/{model}_reference.json"))
         readme = zf.read(f"{validation.FOLDER}/README.md").decode()
-    assert made["step"] == validation.STEP and made["code"]["git"]
+    # provenance by content (the build inputs' digest), never the git commit: FMU bytes depend on content alone
+    assert made["step"] == validation.STEP and made["code"]["fmus"][model] == made["guid"] and "git" not in made["code"]
     assert made["tolerance"]["reason"] and made["inputs"]
     if model != "Reference":
         assert made["parameters"]["compiled_kernels"] is False      # the numpy reference path
