@@ -301,12 +301,20 @@ def test_recording_everything_changes_no_value(ssp_dir):
 
 
 # ------------------------------------------------------------------ Ctrl-C (item 2)
-def test_deferred_sigint_sets_a_flag_and_hands_on_an_unconsumed_request():
+@pytest.fixture
+def sigint_default():
+    """SIGINT at Python's default handler for the test, as in a terminal: a test process started
+    in the background by a shell without job control (CI, a script's `&`) inherits SIGINT
+    ignored, and Python then leaves it ignored."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_deferred_sigint_sets_a_flag_and_hands_on_an_unconsumed_request(sigint_default):
     """Inside: SIGINT only sets the flag (no KeyboardInterrupt); outside again: the previous
     handler is back, and a request no run consumed is handed to it."""
     previous = signal.getsignal(signal.SIGINT)
-    if previous is not signal.default_int_handler:
-        pytest.skip("SIGINT is not at Python's default handler in this test process")
     with pytest.raises(KeyboardInterrupt):
         with deferred_sigint() as flag:
             os.kill(os.getpid(), signal.SIGINT)
@@ -316,12 +324,10 @@ def test_deferred_sigint_sets_a_flag_and_hands_on_an_unconsumed_request():
     assert reached and signal.getsignal(signal.SIGINT) is previous
 
 
-def test_ctrl_c_in_process_stops_at_a_communication_point(ssp_dir):
+def test_ctrl_c_in_process_stops_at_a_communication_point(ssp_dir, sigint_default):
     """A SIGINT from another thread 0.3 s into a 5 s paper run: Interrupted with the rows up to
     there and the time reached, SIGINT's handler restored, and the host process runs the next
     co-simulation normally (every FMU was terminated and freed)."""
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("SIGINT is not at Python's default handler in this test process")
     spec = scenarios.load("paper_wAFA", ssp_dir)
     sim = CoSimulation(spec, 5e-5, 5.0, decimation=20, quiet=True)
     timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
