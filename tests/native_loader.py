@@ -83,7 +83,9 @@ def load(stem: str, sources: Iterable[Path]) -> ctypes.CDLL:
 # ------------------------------------------------------------------ bindings of fmus/native
 # One library of every native source (and plant/kernel.c, whose sr_plant_mass_c gives the
 # mass matrix the LQR design needs), and thin ctypes wrappers that return numpy arrays.
-SOURCES = (NATIVE / "riccati.c", NATIVE / "lqr.c", NATIVE / "plant_setup.c", ROOT / "plant" / "kernel.c")
+SOURCES = (NATIVE / "riccati.c", NATIVE / "lqr.c", NATIVE / "plant_setup.c", NATIVE / "eigen.c",
+           NATIVE / "plant_checks.c", NATIVE / "rigid_fit.c", NATIVE / "slow_setup.c", NATIVE / "fast_setup.c",
+           NATIVE / "controller_checks.c", ROOT / "plant" / "kernel.c")
 _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
 
@@ -184,9 +186,8 @@ def plant_setup(params) -> dict:
     return out
 
 
-def mass_matrix(setup: dict, x) -> np.ndarray:
-    """M(x) by plant/kernel.c's sr_plant_mass_c on the natively set-up data (nothing of the
-    numpy model): what the native fast controller's design evaluates at q_design."""
+def plant_struct(setup: dict):
+    """(plant/kernel.c's sr_plant of the natively set-up data, the arrays it points into)."""
     from plant.compiled import _SrPlant
     lib = library()
     d = setup["dims"]
@@ -197,6 +198,15 @@ def mass_matrix(setup: dict, x) -> np.ndarray:
     sp = _SrPlant(N, d.n1, nf, len(ints["pair_f"]), *(_ptr(ints[k]) for k in ("f_angle", "pair_f", "pair_g", "pair_start", "ij")),
                   *(_ptr(dbls[k]) for k in ("nz_r", "nz_i", "R", "k_diag", "d_diag")), int(setup["has_damping"]),
                   _ptr(work))
+    return sp, (ints, dbls, work)
+
+
+def mass_matrix(setup: dict, x) -> np.ndarray:
+    """M(x) by plant/kernel.c's sr_plant_mass_c on the natively set-up data (nothing of the
+    numpy model): what the native fast controller's design evaluates at q_design."""
+    lib = library()
+    N = setup["dims"].N
+    sp, _keep = plant_struct(setup)
     x = _d(x)
     M, c, v = np.zeros((N, N)), np.zeros(N), np.zeros(N)
     lib.sr_plant_mass_c(ctypes.byref(sp), _ptr(x), _ptr(v), _ptr(M), _ptr(c))
@@ -214,3 +224,266 @@ def lqr_design(M, k_diag, n1: int, Q, R, design: int, Ts: float):
     code = lib.sr_lqr_design(N, n1, _ptr(M), _ptr(k_diag), _ptr(Q), _ptr(R), design, ctypes.c_double(Ts),
                              _ptr(K), _ptr(Xi), ctypes.byref(eps), _ptr(work), ctypes.byref(info))
     return code, K, Xi, eps.value, info
+
+
+# ------------------------------------------------------------------ eigen.c, plant_checks.c
+def _text(buf) -> str:
+    return buf.value.decode()
+
+
+def gen_eigvals(K, M):
+    """(code, eigenvalues ascending) of sr_gen_sym_eigvals (K v = lambda M v)."""
+    lib = library()
+    K, M = _d(K), _d(M)
+    n = K.shape[0]
+    lam, work = np.zeros(n), np.zeros(lib.sr_gen_sym_eig_work_size(n))
+    return lib.sr_gen_sym_eigvals(n, _ptr(K), _ptr(M), _ptr(lam), _ptr(work)), lam
+
+
+def sym_eigvals(A):
+    """(code, eigenvalues ascending) of sr_sym_eigvals."""
+    lib = library()
+    A = _d(A)
+    n = A.shape[0]
+    lam, work = np.zeros(n), np.zeros(lib.sr_sym_eig_work_size(n))
+    return lib.sr_sym_eigvals(n, _ptr(A), _ptr(lam), _ptr(work)), lam
+
+
+def omega_max(M, k_diag):
+    """(code, omega_max) of sr_plant_omega_max."""
+    lib = library()
+    M, k_diag = _d(M), _d(k_diag)
+    N = M.shape[0]
+    out, work = ctypes.c_double(), np.zeros(lib.sr_plant_omega_work_size(N))
+    code = lib.sr_plant_omega_max(N, _ptr(M), _ptr(k_diag), ctypes.byref(out), _ptr(work))
+    return code, out.value
+
+
+def plant_fmu_names(modes) -> list:
+    """The plant FMU's Real parameter names in sr_plant_fmu_name's order."""
+    lib = library()
+    modes = np.array(modes, dtype=np.intc)
+    buf = ctypes.create_string_buffer(64)
+    names = []
+    for k in range(lib.sr_plant_fmu_reals(len(modes), _ptr(modes))):
+        assert lib.sr_plant_fmu_name(len(modes), _ptr(modes), k, buf, 64) == 0
+        names.append(_text(buf))
+    return names
+
+
+def plant_fmu_check(modes, values):
+    """(code, message) of sr_plant_fmu_check on the Real parameter vector `values`."""
+    lib = library()
+    modes, values = np.array(modes, dtype=np.intc), _d(values)
+    buf = ctypes.create_string_buffer(512)
+    return lib.sr_plant_fmu_check(len(modes), _ptr(modes), _ptr(values), buf, 512), _text(buf)
+
+
+def plant_params_check(modes, fields: dict):
+    """(code, message) of sr_plant_params_check on PlantParameters-like fields (plain values,
+    per-link tuples; nothing validated on the Python side)."""
+    lib = library()
+    keep = []
+
+    def arr(a, dtype=np.float64):
+        a = np.ascontiguousarray(a, dtype=dtype)
+        keep.append(a)
+        return _ptr(a)
+
+    f = fields
+    par = PlantParams(len(modes), arr(modes, np.intc), f["l0"], f["m0"], f["J0"], f["k_chi"], arr(f["lengths"]),
+                      arr(f["rho"]), arr(f["EI"]), arr(f["hub_mass"]), arr(f["hub_inertia"]), arr(f["modal_damping"]))
+    buf = ctypes.create_string_buffer(512)
+    return lib.sr_plant_params_check(ctypes.byref(par), buf, 512), _text(buf)
+
+
+def rate_check(omega, fraction):
+    lib = library()
+    buf = ctypes.create_string_buffer(512)
+    return lib.sr_plant_rate_check(ctypes.c_double(omega), ctypes.c_double(fraction), buf, 512), _text(buf)
+
+
+def substeps(h, h_max):
+    """(code, n, message) of sr_plant_substeps."""
+    lib = library()
+    buf, n = ctypes.create_string_buffer(512), ctypes.c_int(-7)
+    code = lib.sr_plant_substeps(ctypes.c_double(h), ctypes.c_double(h_max), ctypes.byref(n), buf, 512)
+    return code, n.value, _text(buf)
+
+
+def plant_bounds(modes, deflection_limit, l0, lengths):
+    """(code, deflection_bound, state_bound) of sr_plant_bounds."""
+    lib = library()
+    modes, lengths = np.array(modes, dtype=np.intc), _d(lengths)
+    N = len(modes) + 2 + int(sum(modes))
+    db, sb = np.zeros(N - len(modes) - 1), np.zeros(2 * N)
+    code = lib.sr_plant_bounds(len(modes), _ptr(modes), ctypes.c_double(deflection_limit), ctypes.c_double(l0),
+                               _ptr(lengths), _ptr(db), _ptr(sb))
+    return code, db, sb
+
+
+def py_repr(v) -> str:
+    buf = ctypes.create_string_buffer(64)
+    library().sr_py_repr(ctypes.c_double(v), buf, 64)
+    return _text(buf)
+
+
+def py_g(v, prec) -> str:
+    buf = ctypes.create_string_buffer(64)
+    library().sr_py_g(ctypes.c_double(v), prec, buf, 64)
+    return _text(buf)
+
+
+# ------------------------------------------------------------------ rigid_fit.c, slow_setup.c, fast_setup.c
+def _mass_callback(setup: dict):
+    """(function pointer, context, keep-alive) for rigid_fit.h's sr_mass_fn: plant/kernel.c's
+    sr_plant_mass_c itself on the sr_plant of `setup` (its first parameter is a pointer, as the
+    callback's void * is)."""
+    sp, keep = plant_struct(setup)
+    fn = ctypes.cast(library().sr_plant_mass_c, ctypes.c_void_p)
+    return fn, ctypes.byref(sp), (sp, keep)
+
+
+def rigid_fit(setup: dict, seed: int = 12345):
+    """(code, S, K0, Kc, Ks, residual) of sr_angle_design and sr_rigid_fit on the plant `setup`."""
+    lib = library()
+    d = setup["dims"]
+    n1, N = d.n1, d.N
+    P = lib.sr_angle_pairs(n1)
+    S, K0, Kc, Ks = np.zeros((P, n1)), np.zeros((n1, n1)), np.zeros((P, n1 * n1)), np.zeros((P, n1 * n1))
+    lib.sr_angle_design(n1, ctypes.c_ulonglong(seed), _ptr(S), None)
+    fn, ctx, _keep = _mass_callback(setup)
+    res, work = ctypes.c_double(), np.zeros(lib.sr_rigid_fit_work_size(n1, N))
+    code = lib.sr_rigid_fit(n1, N, fn, ctx, ctypes.c_ulonglong(seed), _ptr(K0), _ptr(Kc), _ptr(Ks),
+                            ctypes.byref(res), _ptr(work))
+    return code, S, K0, Kc, Ks, res.value
+
+
+def manifold_fit(setup: dict, seed: int = 54321):
+    """(code, coef, residual) of sr_manifold_fit on the plant `setup`."""
+    lib = library()
+    d = setup["dims"]
+    n1, N = d.n1, d.N
+    P = lib.sr_angle_pairs(n1)
+    coef = np.zeros((1 + 2 * P, N * n1 + N * n1 * n1))
+    fn, ctx, _keep = _mass_callback(setup)
+    res, work = ctypes.c_double(), np.zeros(lib.sr_manifold_fit_work_size(n1, N))
+    code = lib.sr_manifold_fit(n1, N, fn, ctx, ctypes.c_ulonglong(seed), _ptr(coef), ctypes.byref(res), _ptr(work))
+    return code, coef, res.value
+
+
+def nominal_plant(params, mass_factor, inertia_factor):
+    """The PlantParameters-like fields of sr_nominal_plant's result (a dict)."""
+    lib = library()
+    keep = []
+
+    def arr(a, dtype=np.float64):
+        a = np.ascontiguousarray(a, dtype=dtype)
+        keep.append(a)
+        return _ptr(a)
+
+    par = PlantParams(params.n_links, arr(params.modes, np.intc), params.l0, params.m0, params.J0, params.k_chi,
+                      arr(params.lengths), arr(params.rho), arr(params.EI), arr(params.hub_mass),
+                      arr(params.hub_inertia), arr(params.modal_damping))
+    nom, rho = PlantParams(), np.zeros(params.n_links)
+    lib.sr_nominal_plant(ctypes.byref(par), ctypes.c_double(mass_factor), ctypes.c_double(inertia_factor),
+                         ctypes.byref(nom), _ptr(rho))
+    n = params.n_links
+    return dict(l0=nom.l0, m0=nom.m0, J0=nom.J0, k_chi=nom.k_chi, lengths=tuple(nom.lengths[:n]), rho=tuple(nom.rho[:n]),
+                EI=tuple(nom.EI[:n]), hub_mass=tuple(nom.hub_mass[:n]), hub_inertia=tuple(nom.hub_inertia[:n]))
+
+
+def fuzzy_centres(n_rules, lo, hi, dim, width):
+    lib = library()
+    c, iw = np.zeros((n_rules, dim)), np.zeros((n_rules, dim))
+    code = lib.sr_fuzzy_centres(n_rules, ctypes.c_double(lo), ctypes.c_double(hi), dim, ctypes.c_double(width),
+                                _ptr(c), _ptr(iw))
+    return code, c, iw
+
+
+def slow_step_constants(eta2, lambda1, lambda2, h):
+    out = np.zeros(7)
+    library().sr_slow_step_constants(*(ctypes.c_double(v) for v in (eta2, lambda1, lambda2, h)), _ptr(out))
+    return out
+
+
+def fast_constants(k_diag, n1):
+    lib = library()
+    k_diag = _d(k_diag)
+    N = len(k_diag)
+    eps, ie, ie2, ikt = ctypes.c_double(), ctypes.c_double(), ctypes.c_double(), np.zeros(N - n1)
+    code = lib.sr_fast_constants(N, n1, _ptr(k_diag), ctypes.byref(eps), ctypes.byref(ie), ctypes.byref(ie2), _ptr(ikt))
+    return code, eps.value, ie.value, ie2.value, ikt
+
+
+def hold_spectral_radius(A, B, eps, K, h):
+    lib = library()
+    A, B, K = map(_d, (A, B, K))
+    n, m = B.shape
+    f = lib.sr_hold_spectral_radius
+    f.restype = ctypes.c_double
+    work = np.zeros(lib.sr_hold_work_size(n, m))
+    return f(n, m, _ptr(A), _ptr(B), ctypes.c_double(eps), _ptr(K), ctypes.c_double(h), _ptr(work))
+
+
+def largest_stable_step(A, B, eps, K, h_min=1e-7, h_max=1.0, rtol=1e-3):
+    lib = library()
+    A, B, K = map(_d, (A, B, K))
+    n, m = B.shape
+    f = lib.sr_largest_stable_step
+    f.restype = ctypes.c_double
+    work = np.zeros(lib.sr_hold_work_size(n, m))
+    return f(n, m, _ptr(A), _ptr(B), ctypes.c_double(eps), _ptr(K), ctypes.c_double(h_min), ctypes.c_double(h_max),
+             ctypes.c_double(rtol), _ptr(work))
+
+
+# ------------------------------------------------------------------ controller_checks.c
+class SlowParams(ctypes.Structure):
+    _fields_ = [(k, ctypes.c_double) for k in ("c1", "c2", "eta2", "beta1", "beta2", "lambda1", "lambda2")] + \
+               [("n_rules", ctypes.c_int), ("use_approximator", ctypes.c_int)] + \
+               [(k, ctypes.c_double) for k in ("fuzzy_centre_min", "fuzzy_centre_max", "fuzzy_width",
+                                               "nominal_mass_factor", "nominal_inertia_factor")]
+
+
+class FastParams(ctypes.Structure):
+    _fields_ = [("Q", ctypes.c_double), ("R", ctypes.c_double), ("design", ctypes.c_int),
+                ("sample_period", ctypes.c_double), ("reschedule_interval", ctypes.c_double), ("q_design", _dp)]
+
+
+def _plant_copy(modes, fields: dict, keep: list):
+    """PlantParams of PlantParameters-like `fields` (missing ones at PlantParameters' defaults,
+    as PlantParameters.nested_in takes them), the arrays kept alive in `keep`."""
+    from plant.parameters import PlantParameters
+    d = PlantParameters.for_structure(modes)
+    f = {k: getattr(d, k) for k in ("l0", "m0", "J0", "k_chi", "lengths", "rho", "EI", "hub_mass", "hub_inertia",
+                                    "modal_damping")}
+    f.update(fields)
+
+    def arr(a, dtype=np.float64):
+        a = np.ascontiguousarray(a, dtype=dtype)
+        keep.append(a)
+        return _ptr(a)
+
+    return PlantParams(len(modes), arr(modes, np.intc), f["l0"], f["m0"], f["J0"], f["k_chi"], arr(f["lengths"]),
+                       arr(f["rho"]), arr(f["EI"]), arr(f["hub_mass"]), arr(f["hub_inertia"]), arr(f["modal_damping"]))
+
+
+def slow_check(modes, values: dict, plant_fields: dict):
+    """(code, message) of sr_slow_check: `values` the controller's own FMU values, `plant_fields`
+    its plant copy's fields."""
+    keep, buf = [], ctypes.create_string_buffer(512)
+    s = SlowParams(**{k: values[k] for k, _ in SlowParams._fields_})
+    plant = _plant_copy(modes, plant_fields, keep)
+    return library().sr_slow_check(ctypes.byref(s), ctypes.byref(plant), buf, 512), _text(buf)
+
+
+def fast_check(modes, values: dict, plant_fields: dict):
+    """(code, message) of sr_fast_check (values: Q R design sample_period reschedule_interval
+    q_design0..)."""
+    keep, buf = [], ctypes.create_string_buffer(512)
+    qd = np.array([values[f"q_design{i}"] for i in range(len(modes) + 1)], dtype=float)
+    keep.append(qd)
+    f = FastParams(values["Q"], values["R"], values["design"], values["sample_period"], values["reschedule_interval"],
+                   _ptr(qd))
+    plant = _plant_copy(modes, plant_fields, keep)
+    return library().sr_fast_check(ctypes.byref(f), ctypes.byref(plant), buf, 512), _text(buf)
