@@ -35,7 +35,6 @@ for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):   #
     os.environ.setdefault(_name, "1")
 
 import argparse  # noqa: E402
-import ctypes  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import shutil
@@ -177,36 +176,24 @@ def build_twins(fmu_dir: Path, out_dir: Path, bare: bool = True) -> dict:
 
 # --------------------------------------------------------------------------- one FMU, raw calls
 class Slave:
-    """One FMU through fmpy's FMU2Slave, with the raw ctypes functions the master uses."""
+    """One FMU through the FMU driver (orchestrator/fmu.py), with the raw ctypes functions and
+    preallocated arguments the master uses."""
 
     def __init__(self, path: Path, parameters=None):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
-        self.md = read_model_description(str(path))
-        self.unzip = extract(str(path))
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="bench")
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        kinds = {v.name: v.type for v in self.md.modelVariables}
-        self.slave.instantiate()
-        self.slave.setupExperiment(startTime=0.0)
-        self.slave.enterInitializationMode()
-        for k, v in (parameters or {}).items():
-            {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
-             "Boolean": self.slave.setBoolean}[kinds[k]]([self.vr[k]], [v])
-        self.slave.exitInitializationMode()
-        f = self.slave._functions
-        self._set, self._get, self._step = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
-        self.c = self.slave.component
+        from orchestrator.fmu import Fmu, double_pointer, vr_array
+        self.fmu = Fmu(path, "bench").instantiate()
+        self.fmu.initialize(parameters)
+        self._set, self._get, self._step = self.fmu.fmi2SetReal, self.fmu.fmi2GetReal, self.fmu.fmi2DoStep
+        self.c = self.fmu.component
         self.t = 0.0
-        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
-        self.outputs = [u.variable.name for u in self.md.outputs if u.variable.name not in ("energy", "angular_momentum")]
-        self.in_vr = (ctypes.c_uint * max(1, len(self.inputs)))(*[self.vr[n] for n in self.inputs])
+        self.inputs = self.fmu.inputs
+        self.outputs = [n for n in self.fmu.outputs if n not in ("energy", "angular_momentum")]
+        self.in_vr = vr_array([self.fmu.vr[n] for n in self.inputs])
         self.in_buf = np.zeros(max(1, len(self.inputs)))
-        self.in_ptr = self.in_buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        self.out_vr = (ctypes.c_uint * len(self.outputs))(*[self.vr[n] for n in self.outputs])
+        self.in_ptr = double_pointer(self.in_buf)
+        self.out_vr = vr_array([self.fmu.vr[n] for n in self.outputs])
         self.out_buf = np.zeros(len(self.outputs))
-        self.out_ptr = self.out_buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        self.out_ptr = double_pointer(self.out_buf)
 
     def set(self):
         self._set(self.c, self.in_vr, len(self.inputs), self.in_ptr)
@@ -220,11 +207,9 @@ class Slave:
         return s
 
     def close(self):
-        try:
-            self.slave.terminate()
-        finally:
-            self.slave.freeInstance()
-            shutil.rmtree(self.unzip, ignore_errors=True)
+        failure = self.fmu.free()
+        if failure is not None:
+            raise failure
 
 
 # ----------------------------------------------------------------------------------- sections
@@ -387,18 +372,16 @@ def _recording_per_step(spec, h, T, repeats):
 
 def _bare_per_step(spec, h, T, repeats):
     """The same raw FMI calls in the same Gauss-Seidel order, with no master around them."""
-    from orchestrator.master import _Instance, _Layout, _Logger, execution_order
-    logger = _Logger(quiet=True)
-    instances = {n: _Instance(n, str(p), logger) for n, p in spec.components.items()}
+    from orchestrator.fmu import Fmu
+    from orchestrator.master import _Layout, execution_order
+    instances = {n: Fmu(p, n) for n, p in spec.components.items()}
     try:
         order = execution_order(spec, instances)
         layout = _Layout(spec, instances, order, ["plant.q0"], 2)
         for n in order:
             inst = instances[n]
             inst.instantiate()
-            inst.slave.setupExperiment(startTime=0.0)
-            inst.slave.enterInitializationMode()
-            inst.slave.exitInitializationMode()
+            inst.initialize()
         io = [layout.io[n] for n in order]
         ff = [(x.inst.fmi2SetReal, x.inst.fmi2GetReal, x.inst.component, x.in_vr, x.n_in, x.in_ptr, x.out_vr,
                x.n_out, x.out_ptr) for x in io]

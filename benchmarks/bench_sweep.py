@@ -6,7 +6,7 @@ of the same points. A script, not a test:
 
 Every point is a short run of the practical scenario (co-simulation through the FMUs, 1 ms, or
 the monolithic reference), its dead-zone width varied so that no two points are the same. The
-bare run calls `sweep.evaluate` in this process, point after point (after one warm-up point);
+bare run calls `evaluate` (orchestrator/sweeps/evaluation.py) in this process, point after point (after one warm-up point);
 the sweeps go through `run_sweep` on a fresh `LocalCluster` into an empty cache, so their wall
 time includes everything a user waits for after the cluster is up: shipping the SSP, the
 workers' first imports (fresh workers), the tasks, the results, the cache files and the
@@ -25,7 +25,6 @@ under load (measured: 1 s of the practical scenario in 8-20 s instead of 0.5-1.2
 from __future__ import annotations
 
 import argparse
-import hashlib
 import multiprocessing
 import os
 import statistics
@@ -42,23 +41,29 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):     
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from orchestrator import sweep  # noqa: E402
+from dask.base import tokenize  # noqa: E402
+
+from orchestrator.sweeps import code_version, connect, design, make_task, parse_spec, run_sweep, ssp_version  # noqa: E402
+from orchestrator.sweeps.evaluation import evaluate, use_ssp_folder  # noqa: E402
+from orchestrator.sweeps.run import resolve_ssp  # noqa: E402
 
 
-def bare_chunk(tasks, ssp) -> float:
-    """Evaluate the tasks in this process after one warm-up point; seconds for the tasks."""
-    sweep.evaluate(tasks[0], ssp)
+def bare_chunk(tasks, ssp, folder) -> float:
+    """Evaluate the tasks in this process (its SSPs kept in `folder`, as a worker keeps them in its
+    own directory) after one warm-up point; seconds for the tasks."""
+    use_ssp_folder(folder)
+    evaluate(tasks[0], ssp)
     t0 = time.perf_counter()
     for t in tasks:
-        row = sweep.evaluate(t, ssp)
+        row = evaluate(t, ssp)
         assert row["status"] == "ok", row["error"]
     return time.perf_counter() - t0
 
 
-def bare_parallel(tasks, ssp) -> float:
+def bare_parallel(tasks, ssp, folder) -> float:
     """Seconds for the tasks in 2 processes side by side (half each; the slower half)."""
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return max(pool.map(bare_chunk, [tasks[0::2], tasks[1::2]], [ssp, ssp]))
+        return max(pool.map(bare_chunk, [tasks[0::2], tasks[1::2]], [ssp, ssp], [folder, folder]))
 
 
 def swept(specs, tmp: Path, n: int, label: str) -> Tuple[float, float, float]:
@@ -67,11 +72,11 @@ def swept(specs, tmp: Path, n: int, label: str) -> Tuple[float, float, float]:
     of other points, warm ones."""
     t0 = time.perf_counter()
     walls = []
-    with sweep.connect(workers=n) as client:
+    with connect(workers=n) as client:
         up = time.perf_counter() - t0
         for i, spec in enumerate(specs):
             t1 = time.perf_counter()
-            out = sweep.run_sweep(spec, tmp / f"{label}-{i}", client=client, build_dir=tmp / "build",
+            out = run_sweep(spec, tmp / f"{label}-{i}", client=client, build_dir=tmp / "build",
                                   build_fmus=False, progress=False, plots=False)
             walls.append(time.perf_counter() - t1)
             assert (out.table["status"] == "ok").all(), out.table["error"].tolist()
@@ -91,19 +96,18 @@ def main(argv=None):
         tmp = Path(tmp)
         n = args.points
         widths = [3.0 + 4.0 * i / max(1, n - 1) for i in range(n)]
-        specs = [sweep.parse_spec({"scenario": args.scenario, "kind": args.kind, "stop_time": args.stop_time,
+        specs = [parse_spec({"scenario": args.scenario, "kind": args.kind, "stop_time": args.stop_time,
                                    "grid": {"actuator.b_r1": [w + shift for w in widths]}}) for shift in (0.0, 0.01)]
         spec = specs[0]
-        ssp_file = sweep.resolve_ssp(spec, tmp / "build", build_fmus=True)
+        ssp_file = resolve_ssp(spec, tmp / "build", build_fmus=True)
         ssp = ssp_file.read_bytes() if ssp_file else None
-        fmu = sweep.ssp_version(ssp) if ssp else None
-        sha = hashlib.sha256(ssp).hexdigest() if ssp else None
-        tasks = [sweep.make_task(spec, p, sweep.code_version(), fmu, sha) for p in sweep.design(spec)]
+        fmu, token = (ssp_version(ssp), tokenize(ssp)) if ssp else (None, None)
+        tasks = [make_task(spec, p, code_version(), fmu, token) for p in design(spec)]
         loads = [os.getloadavg()[0]]
         m = {k: [] for k in ("bare1", "bare2", "up1", "wall1", "warm1", "up2", "wall2", "warm2")}
         for r in range(args.repeat):          # interleaved, so that a change of load hits all alike
-            m["bare1"].append(bare_chunk(tasks, ssp))
-            m["bare2"].append(bare_parallel(tasks, ssp))
+            m["bare1"].append(bare_chunk(tasks, ssp, tmp))
+            m["bare2"].append(bare_parallel(tasks, ssp, tmp))
             for w in (1, 2):
                 up, wall, warm = swept(specs, tmp, w, f"round{r}-{w}")
                 m[f"up{w}"].append(up)

@@ -18,14 +18,16 @@ from pathlib import Path
 try:
     import numpy as np
 
-    from .master import ALGORITHMS, CoSimulationError, Interrupted, Results, check_timing, deferred_sigint
-    from .runs import BUILD, REPO, build, check_output, prepare_output, run_scenario, write_atomic
+    from .master import ALGORITHMS, CoSimulationError, Interrupted, check_timing, deferred_sigint
+    from .provenance import REPO
+    from .results import Results
+    from .runs import BUILD, build, check_output, prepare_output, run_scenario, write_atomic
 except KeyboardInterrupt:           # Ctrl-C while the command starts: no traceback (main() does the rest)
     print("error: interrupted (Ctrl-C) while starting: no output folder touched", file=sys.stderr)
     raise SystemExit(130)
 
 # Commands that live in their own modules: each provides `register(subparsers)`.
-COMMAND_MODULES = ("sweep", "validation", "hosts")
+COMMAND_MODULES = ("sweeps.cli", "validation", "hosts")
 
 
 def cmd_build(args):

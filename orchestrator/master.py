@@ -1,4 +1,5 @@
-"""A fixed-step co-simulation master on fmpy's FMU2Slave (FMPy itself runs one FMU at a time).
+"""A fixed-step co-simulation master on the FMU driver (orchestrator/fmu.py: fmpy's FMU2Slave;
+FMPy itself runs one FMU at a time).
 
 `CoSimulation(spec, step, stop_time).run()` reads top to bottom, like FMPy's simulateCS:
 
@@ -32,26 +33,21 @@ terminated and freed.
 """
 from __future__ import annotations
 
-import ctypes
 import math
-import shutil
 import signal
 import sys
 import threading
 import time as _time
-from collections import deque
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from fmpy import calloc, extract, free, read_model_description
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
+from .fmu import STATUS, Fmu, double_pointer, vr_array
+from .results import Results
 from .system import SystemSpec, SystemSpecError
 
-STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
 
@@ -156,123 +152,12 @@ class FmuCallError(CoSimulationError):
     """An FMI call returned Discard, Error or Fatal (or a refusal was logged)."""
 
 
-@dataclass
-class Results:
-    """Recorded trajectories: `time` (n,), `values` (n, m) for the `names` (instance.variable)."""
-
-    names: List[str]
-    time: np.ndarray
-    values: np.ndarray
-    metadata: dict = field(default_factory=dict)
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.values[:, self.names.index(name)]
-
-    def to_csv(self, path):
-        header = "time," + ",".join(self.names)
-        np.savetxt(path, np.column_stack([self.time, self.values]), delimiter=",", header=header,
-                   comments="", fmt="%.17g")
-
-    @classmethod
-    def from_csv(cls, path) -> "Results":
-        with open(path) as f:
-            names = f.readline().strip().split(",")[1:]
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        return cls(names, data[:, 0], data[:, 1:])
-
-
-class _Logger:
-    """FMI logger callback: keeps the last messages of every instance, prints warnings and
-    errors to stderr (the FMU names the variable or parameter at fault)."""
-
-    def __init__(self, quiet: bool = False):
-        self.messages: Dict[str, deque] = {}
-        self.n_errors: Dict[str, int] = {}
-        self.quiet = quiet
-        self.callback = fmi2CallbackLoggerTYPE(self._log)
-
-    def _log(self, env, instance, status, category, message):
-        name = instance.decode(errors="replace") if instance else "?"
-        text = message.decode(errors="replace") if message else ""
-        self.messages.setdefault(name, deque(maxlen=20)).append((status, text))
-        if status >= 3:
-            self.n_errors[name] = self.n_errors.get(name, 0) + 1
-        if status >= 1 and not self.quiet:
-            print(f"[{STATUS.get(status, status)}] {name}: {text}", file=sys.stderr)
-
-    def last_error(self, instance: str) -> str:
-        for status, text in reversed(self.messages.get(instance, ())):
-            if status >= 2:
-                return text.strip().splitlines()[-1] if text.strip() else text
-        return ""
-
-
-def _vr_array(vrs):
-    return (ctypes.c_uint * max(1, len(vrs)))(*vrs)
-
-
-def _ptr(array: np.ndarray, offset: int = 0):
-    return ctypes.cast(array.ctypes.data + 8 * offset, ctypes.POINTER(ctypes.c_double))
-
-
-class _Instance:
-    """One FMU instance: its model description, the slave, and its exchange plan."""
-
-    def __init__(self, name: str, path: str, logger: _Logger):
-        self.name = name
-        self.path = path
-        self.md = read_model_description(path)
-        self.unzip = extract(path)
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = logger.callback
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._callbacks = callbacks
-        self.instantiated = False
-        self.fatal = False
-        self.feedthrough = any(u.dependencies for u in self.md.outputs)
-        self.outputs = [u.variable.name for u in self.md.outputs]
-
-    def instantiate(self):
-        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
-        self.instantiated = True
-        # pythonfmu forwards messages only with debug logging on: ask for the status categories
-        # (warnings and errors, which name the variable and time), not for chatter.
-        categories = [c.name for c in self.md.logCategories if c.name.startswith("logStatus")]
-        self.slave.setDebugLogging(True, categories)
-        f = self.slave._functions
-        self.fmi2SetReal, self.fmi2GetReal, self.fmi2DoStep = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
-        self.component = self.slave.component
-
-    def vr(self, name: str) -> int:
-        try:
-            return self.vars[name].valueReference
-        except KeyError:
-            raise KeyError(f"{self.name}: no variable {name!r} in {self.path}") from None
-
-    def free(self):
-        try:
-            if self.instantiated:
-                if not self.fatal:      # after fmi2Fatal only fmi2FreeInstance is allowed
-                    try:
-                        self.slave.terminate()
-                    except Exception as exc:
-                        print(f"note: {self.name}: fmi2Terminate failed ({exc})", file=sys.stderr)
-                self.slave.freeInstance()
-        finally:
-            self.instantiated = False
-            shutil.rmtree(self.unzip, ignore_errors=True)
-
-
-def execution_order(spec: SystemSpec, instances: Dict[str, _Instance]) -> List[str]:
+def execution_order(spec: SystemSpec, instances: Dict[str, Fmu]) -> List[str]:
     """Order for Gauss-Seidel: FMUs without direct feedthrough first (their outputs at t are
     known), then a topological order of the direct-feedthrough graph (src before dst when a
     connection feeds an input on which an output of dst depends). A cycle is refused, naming it."""
 
-    def feeds_output(inst: _Instance, input_name: str) -> bool:
+    def feeds_output(inst: Fmu, input_name: str) -> bool:
         var = inst.vars[input_name]
         return any(u.dependencies is None or var in u.dependencies for u in inst.md.outputs)
 
@@ -308,7 +193,7 @@ class _Io:
     steps (n_read = n_out + n_rec) and its exchanged prefix values[out_at:out_at + n_out] at the
     others; its inputs gathered from values[sources]."""
 
-    inst: _Instance
+    inst: Fmu
     in_vr: object
     n_in: int
     in_buf: np.ndarray
@@ -323,7 +208,7 @@ class _Io:
 class _Layout:
     """Where every exchanged and recorded value lives, and the recording arrays."""
 
-    def __init__(self, spec: SystemSpec, instances: Dict[str, _Instance], order: Sequence[str],
+    def __init__(self, spec: SystemSpec, instances: Dict[str, Fmu], order: Sequence[str],
                  record: Optional[Sequence[str]], n_rows: int):
         all_outputs = {(n, var) for n in order for var in instances[n].outputs}
         if record is None:
@@ -351,9 +236,10 @@ class _Layout:
             ex, out_at, ro = blocks[n]
             conns = [c for c in spec.connections if c.dst == n]
             in_buf = np.zeros(max(1, len(conns)))
-            self.io[n] = _Io(inst, _vr_array([inst.vr(c.dst_var) for c in conns]), len(conns), in_buf, _ptr(in_buf),
-                             np.array([index[(c.src, c.src_var)] for c in conns], dtype=int),
-                             _vr_array([inst.vr(v) for v in ex + ro]), len(ex), _ptr(self.values, out_at), len(ro))
+            self.io[n] = _Io(inst, vr_array([inst.vr[c.dst_var] for c in conns]), len(conns), in_buf,
+                             double_pointer(in_buf), np.array([index[(c.src, c.src_var)] for c in conns], dtype=int),
+                             vr_array([inst.vr[v] for v in ex + ro]), len(ex), double_pointer(self.values, out_at),
+                             len(ro))
         self.record_index = np.array([index[r] for r in record], dtype=int)
         self.times = np.empty(n_rows)
         self.data = np.empty((n_rows, len(record)))
@@ -409,23 +295,22 @@ class CoSimulation:
         return self.n_steps // self.decimation + 1 + (1 if self.n_steps % self.decimation else 0)
 
     def run(self) -> Results:
-        logger = _Logger(quiet=self.quiet)
-        instances: Dict[str, _Instance] = {}
+        instances: Dict[str, Fmu] = {}
         layout = None
         wall0 = _time.perf_counter()
         with deferred_sigint() as interrupt:
             self._interrupt = interrupt
             try:
                 self._check_interrupt("before loading the FMUs")
-                instances = self._load(logger)
+                instances = self._load()
                 self.order = execution_order(self.spec, instances)
                 layout = _Layout(self.spec, instances, self.order, self.record, self.n_rows)
                 self._check_interrupt("while loading the FMUs")
                 self._instantiate(instances)
                 self._check_interrupt("while instantiating the FMUs")
-                self._initialize(instances, logger)
+                self._initialize(instances)
                 self._check_interrupt("during initialization")
-                self._loop(layout, logger, wall0)
+                self._loop(layout, wall0)
                 return layout.results()
             except (CoSimulationError, Interrupted) as exc:
                 exc.results = layout.results() if layout is not None else None
@@ -439,7 +324,7 @@ class CoSimulation:
                                         layout.results() if layout is not None else None, time=t) from exc
             finally:
                 for inst in instances.values():
-                    inst.free()
+                    _free(inst)
                 self.timing["wall_s"] = _time.perf_counter() - wall0
                 self._interrupt = _NEVER
 
@@ -449,15 +334,15 @@ class CoSimulation:
             raise Interrupted(f"interrupted (Ctrl-C) {phase}, before t={self.start_time:g} s: nothing recorded")
 
     # ------------------------------------------------------------------ load, initialize
-    def _load(self, logger: _Logger) -> Dict[str, _Instance]:
+    def _load(self) -> Dict[str, Fmu]:
         instances = {}
         try:
             for name, path in self.spec.components.items():
-                instances[name] = _Instance(name, str(path), logger)
+                instances[name] = Fmu(path, name, echo=not self.quiet, keep=20)
             self.spec.check(instances)
         except BaseException:
             for inst in instances.values():
-                inst.free()
+                _free(inst)
             raise
         return instances
 
@@ -466,57 +351,45 @@ class CoSimulation:
         """The system instantiated (and initialized) as `run` does it, as a `Session` whose loop
         advances step range by step range (for FMU-state tests and interactive use); every FMU is
         freed on leaving."""
-        logger = _Logger(quiet=self.quiet)
-        instances: Dict[str, _Instance] = {}
+        instances: Dict[str, Fmu] = {}
         try:
-            instances = self._load(logger)
+            instances = self._load()
             self.order = execution_order(self.spec, instances)
             layout = _Layout(self.spec, instances, self.order, self.record, 1)
             self._instantiate(instances)
-            session = Session(self, logger, instances, layout)
+            session = Session(self, instances, layout)
             if initialize:
                 session.initialize()
             yield session
         finally:
             for inst in instances.values():
-                inst.free()
+                _free(inst)
 
-    def _instantiate(self, instances: Dict[str, _Instance]):
+    def _instantiate(self, instances: Dict[str, Fmu]):
         for n in self.order:
             instances[n].instantiate()
 
-    def _initialize(self, instances: Dict[str, _Instance], logger: _Logger):
+    def _initialize(self, instances: Dict[str, Fmu]):
         for n in self.order:
-            inst = instances[n]
-            inst.slave.setupExperiment(startTime=self.start_time)
-            inst.slave.enterInitializationMode()
-            params = self.spec.parameters.get(n, {})
-            kinds = {k: inst.vars[k].type for k in params}
-            reals = {k: v for k, v in params.items() if kinds[k] == "Real"}
-            if reals:
-                inst.slave.setReal([inst.vr(k) for k in reals], [float(v) for v in reals.values()])
-            for k, v in params.items():
-                if kinds[k] == "Integer":
-                    inst.slave.setInteger([inst.vr(k)], [int(v)])
-                elif kinds[k] == "Boolean":
-                    inst.slave.setBoolean([inst.vr(k)], [bool(v)])
+            instances[n].enter_initialization(self.start_time)
+            instances[n].set_parameters(self.spec.parameters.get(n, {}))
         for n in self.order:
-            errors = logger.n_errors.get(n, 0)
+            errors = instances[n].n_errors
             try:
                 instances[n].slave.exitInitializationMode()
             except Exception as exc:
                 status = getattr(exc, "status", None)
                 instances[n].fatal = status == 4   # then only fmi2FreeInstance
-                raise FmuCallError(f"{n}: initialization failed: {logger.last_error(n) or exc}", instance=n,
+                raise FmuCallError(f"{n}: initialization failed: {instances[n].last_error() or exc}", instance=n,
                                    function="fmi2ExitInitializationMode", status=status,
                                    time=self.start_time) from None
-            if logger.n_errors.get(n, 0) > errors:
+            if instances[n].n_errors > errors:
                 # our FMUs refuse invalid parameters by an error log (pythonfmu could only say fmi2Fatal)
-                raise FmuCallError(f"{n}: initialization failed: {logger.last_error(n)}", instance=n,
+                raise FmuCallError(f"{n}: initialization failed: {instances[n].last_error()}", instance=n,
                                    function="fmi2ExitInitializationMode", status=3, time=self.start_time)
 
     # ------------------------------------------------------------------ the loop
-    def _loop(self, layout: _Layout, logger: _Logger, wall0: float, k_from: int = 0, k_to: Optional[int] = None,
+    def _loop(self, layout: _Layout, wall0: float, k_from: int = 0, k_to: Optional[int] = None,
               record=None):
         """Communication points k_from .. k_to (exchange, record, doStep but after the last);
         `record(t)` is called at every recording point (default: into the layout's arrays)."""
@@ -567,7 +440,7 @@ class CoSimulation:
             inst = failed.inst
             if failed.status == 4:
                 inst.fatal = True
-            detail = logger.last_error(inst.name)
+            detail = inst.last_error()
             raise FmuCallError(f"{inst.name}: {failed.function} returned {STATUS.get(failed.status, failed.status)} "
                                f"at t={t:.9g}" + (f": {detail}" if detail else ""), instance=inst.name,
                                function=failed.function, status=failed.status, time=t) from None
@@ -580,22 +453,28 @@ class Session:
     `slave`), `initialize()`, and `advance(k_from, k_to)`: the master's loop over those
     communication points, returning the recorded variables (`names`) at each of them."""
 
-    def __init__(self, sim: CoSimulation, logger: _Logger, instances: Dict[str, _Instance], layout: _Layout):
-        self.sim, self.logger, self.instances, self.layout = sim, logger, instances, layout
+    def __init__(self, sim: CoSimulation, instances: Dict[str, Fmu], layout: _Layout):
+        self.sim, self.instances, self.layout = sim, instances, layout
         self.names = layout.names
 
     def initialize(self):
-        self.sim._initialize(self.instances, self.logger)
+        self.sim._initialize(self.instances)
 
     def advance(self, k_from: int, k_to: int) -> np.ndarray:
         rows = []
         sink = lambda t: rows.append(np.take(self.layout.values, self.layout.record_index))
-        self.sim._loop(self.layout, self.logger, _time.perf_counter(), k_from, k_to, sink)
+        self.sim._loop(self.layout, _time.perf_counter(), k_from, k_to, sink)
         return np.array(rows)
 
 
+def _free(inst: Fmu):
+    failure = inst.free()
+    if failure is not None:
+        print(f"note: {inst.name}: fmi2Terminate failed ({failure})", file=sys.stderr)
+
+
 class _CallFailed(Exception):
-    def __init__(self, inst: _Instance, function: str, status: int):
+    def __init__(self, inst: Fmu, function: str, status: int):
         self.inst, self.function, self.status = inst, function, status
 
 

@@ -31,10 +31,9 @@ from typing import Dict, Optional
 import numpy as np
 
 from . import plots
+from .metrics import COORDS, FLEX, trajectory_metrics
 
 VARIANTS = ("wAFA", "woAFA")
-COORDS = ("q0", "q1", "q2")
-FLEX = ("xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi")
 FLEX_LABEL = {"xi1_1": "B1 mode 1", "xi1_2": "B1 mode 2", "xi2_1": "B2 mode 1", "xi2_2": "B2 mode 2",
               "chi": "base spring chi"}
 TORQUES = {"tau": "actuator.tau", "tau_c": "slow_controller.tau_c", "tau_f": "fast_controller.tau_f"}
@@ -57,62 +56,17 @@ def _window(r, t0=18.0, t1=20.0):
     return (max(0.0, T - 2.0), T), False
 
 
-def _sel(r, t0, t1):
-    return (r.time >= t0 - 1e-9) & (r.time <= t1 + 1e-9)
-
-
-def _get(r, name):
-    return r[name] if name in r.names else None
-
-
-def _rms(x):
-    return float(np.sqrt(np.mean(np.square(x)))) if x is not None and x.size else None
-
-
 def metrics(r) -> dict:
-    """The metrics of one run (module docstring); absent signals give None."""
+    """The metrics of one run (module docstring; computed by orchestrator/metrics.py
+    `trajectory_metrics`, as a sweep's are); absent signals give None."""
     (t0, t1), full = _window(r)
-    sel = _sel(r, t0, t1)
-    out = {"t_end": float(r.time[-1]) if len(r.time) else None, "window": [t0, t1], "window_is_paper": full}
-    e_max, e_rms = [], []
-    for i, c in enumerate(COORDS):
-        q, qd = _get(r, f"plant.{c}"), _get(r, f"reference.qd{i}")
-        if q is None or qd is None:
-            e_max.append(None); e_rms.append(None)
-            continue
-        e = q - qd
-        e_max.append(float(np.max(np.abs(e[sel]))) if sel.any() else None)
-        e_rms.append(_rms(e[sel]))
-    out["e_max"], out["e_rms"] = e_max, e_rms
-    flex = {}
-    after4 = r.time >= 4.0 - 1e-9
-    for n in FLEX:
-        x = _get(r, f"plant.{n}")
-        if x is None:
-            flex[n] = None
-            continue
-        k = int(np.argmax(np.abs(x)))
-        flex[n] = {"peak": float(abs(x[k])), "t_peak": float(r.time[k]),
-                   "after4": float(np.max(np.abs(x[after4]))) if after4.any() else None,
-                   "residual": float(np.max(np.abs(x[sel]))) if sel.any() else None}
-    out["flex"] = flex
-    tq = {}
-    for key, prefix in TORQUES.items():
-        chans = [_get(r, f"{prefix}{i}") for i in range(3)]
-        tq[key] = {"rms": [_rms(c) for c in chans],
-                   "rms_window": [_rms(c[sel]) if c is not None else None for c in chans],
-                   "peak": [float(np.max(np.abs(c))) if c is not None else None for c in chans]}
-    out["torque"] = tq
-    # fraction of the slow command the fast command cancels over the window, per channel
-    cancel = []
-    for i in range(3):
-        tc, tf = _get(r, f"slow_controller.tau_c{i}"), _get(r, f"fast_controller.tau_f{i}")
-        if tc is None or tf is None or not sel.any() or not np.any(tc[sel]):
-            cancel.append(None)
-        else:
-            cancel.append(float(-np.mean(tf[sel] * tc[sel]) / np.mean(tc[sel] ** 2)))
-    out["cancel"] = cancel
-    return out
+    get = lambda name: r[name] if name in r.names else None
+    q = [(get(f"plant.{c}"), get(f"reference.qd{i}")) for i, c in enumerate(COORDS)]
+    m = trajectory_metrics(r.time, (t0, t1), [a - b if a is not None and b is not None else None for a, b in q],
+                           {n: get(f"plant.{n}") for n in FLEX},
+                           {key: [get(f"{prefix}{i}") for i in range(3)] for key, prefix in TORQUES.items()})
+    return {"t_end": m["t_end"], "window": [t0, t1], "window_is_paper": full,
+            **{k: m[k] for k in ("e_max", "e_rms", "flex", "torque", "cancel")}}
 
 
 def _f(x, fmt="{:.2e}"):

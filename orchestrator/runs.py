@@ -11,25 +11,18 @@ from __future__ import annotations
 
 import json
 import os
-import platform
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Optional, Sequence, Tuple
 
-import numpy as np
+from .master import CoSimulation, CoSimulationError, Interrupted, check_timing, deferred_sigint
+from .provenance import REFERENCE_MODULES as _REFERENCE_MODULES  # noqa: F401 (tests/test_build_cache.py)
+from .provenance import files_digest, library_versions, reference_sources, versions
+from .results import Results
 
-from .master import CoSimulation, CoSimulationError, Interrupted, Results, check_timing, deferred_sigint
-
-REPO = Path(__file__).resolve().parent.parent
 BUILD = Path("build")
-
-
-# What the FMUs' validation references depend on beyond the FMUs themselves: the modules that
-# record the closed loop, drive the FMUs and write the files (orchestrator/validation.py).
-_REFERENCE_MODULES = ("__init__", "master", "loop", "scenarios", "system", "runs", "validation")
 
 
 def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = True,
@@ -48,9 +41,8 @@ def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = 
     fmu_dir, ssp_dir = Path(build_dir) / "fmus", Path(build_dir) / "ssp"
     tools = fmu_build.toolchain(compile_kernels)
     own = {f"{n}.fmu": fmu_build.input_key(spec, tools) for n, spec in fmu_build.FMUS.items()}
-    code = validation._code_version()
-    shared = build_cache.digest(own, code, build_cache.files_digest(
-        REPO, [REPO / "orchestrator" / f"{m}.py" for m in _REFERENCE_MODULES]))
+    code = library_versions()
+    shared = build_cache.digest(own, code, files_digest(reference_sources()))
     keys = {name: build_cache.digest(key, shared) for name, key in own.items()}
     done = []
     manifest = build_cache.Manifest(fmu_dir)
@@ -94,25 +86,6 @@ def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = 
     line = "; ".join(done + ([" and ".join(fresh) + " up to date"] if fresh else []))
     print(f"{build_dir}/: {line}" + (f" ({time.perf_counter() - t0:.1f} s)" if done else ""), file=sys.stderr)
     return fmu_dir, ssp_dir
-
-
-def versions() -> dict:
-    import fmpy
-    import scipy
-    out = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-           "fmpy": fmpy.__version__}
-    try:
-        from importlib.metadata import version
-        out["pythonfmu"] = version("pythonfmu")
-        out["spacerobot-fmi"] = version("spacerobot-fmi")
-    except Exception as exc:      # not installed as a distribution (running from a checkout)
-        out["distribution"] = f"unknown ({type(exc).__name__})"
-    try:
-        out["git"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
-                                    text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError) as exc:
-        out["git"] = f"unknown ({type(exc).__name__})"
-    return out
 
 
 def stability_warning(name: str, step: float, algorithm: str, overrides: Sequence[str]) -> Optional[str]:

@@ -186,11 +186,13 @@ def apply_overrides(parameters: Mapping[str, Mapping[str, object]], assignments:
     typed by `check_value` against `kinds[instance][variable]` (the FMU variable's type: what is
     stored is what the FMU gets); an unknown instance or variable, or a value of the wrong type,
     is a SystemSpecError naming it; a plant physical parameter set on `plant` is set on every
-    component that models the plant too (module docstring)."""
+    component that models the plant too (module docstring). An assignment is text, or an
+    (instance, variable, value) triple whose value is typed already (a sweep's: `check_value`
+    returns it as it is)."""
     out = {k: dict(v) for k, v in parameters.items()}
     shared = plant_parameter_names()
     for text in assignments:
-        inst, var, raw = parse_assignment(text)
+        inst, var, raw = parse_assignment(text) if isinstance(text, str) else text
         if inst not in kinds:
             raise SystemSpecError(f"override {text!r}: no instance {inst!r} (instances: {', '.join(kinds)})")
         if var not in kinds[inst]:

@@ -5,15 +5,15 @@ current sources) and checked by tests/test_reference_data.py. A commit that chan
 numbers changes these files: the diff is visible and the commit message says why.
 
 What is stored (CSV, `time` first, every value with 17 significant digits):
-- components/<Model>.csv: each FMU alone on its validation inputs (orchestrator/validation.py:
+- components/<Model>.csv: each FMU alone on its validation inputs (orchestrator/validation/:
   the plant's torque pulses, the controllers' and the actuator's closed-loop input history, the
   actuator's designed sweep through Eq. 21): the inputs and the outputs, every
   COMPONENT_DECIMATION-th row (all rows of the actuator's sweep, which probes the boundaries);
 - scenarios/<scenario>.csv: the first SCENARIO_TIME s of each shipped scenario in our master
   at its default step and algorithm, SCENARIO_RECORD, every SCENARIO_ROW_INTERVAL s.
 
-Tolerance: validation.ROUND_OFF (orchestrator/validation.py, the kit's documented tolerance:
-|got - ref| <= 1e-9 max|ref| + 1e-12 per column), for every file. Measured, compiled kernels
+Tolerance: validation.ROUND_OFF (orchestrator/validation/tolerances.py, the kit's documented
+tolerance: |got - ref| <= 1e-9 max|ref| + 1e-12 per column), for every file. Measured, compiled kernels
 against the numpy path (SPACEROBOT_KERNELS=numpy) on these very files: 0 (plant, Reference),
 3.3e-15 to 4.2e-15 (the controllers and the actuator, whose inputs come from a 0.5 s closed
 loop), 1.5e-15 to 5.6e-14 (the scenarios: 0.2 s is too short for the loop to amplify round-off

@@ -2,6 +2,7 @@
 code it wraps, its outputs are direct feedthrough (no hidden delay), it is well formed."""
 import ast
 import gc
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -157,25 +158,22 @@ def test_reinstantiation_in_one_process(fmu_dir):
     """pythonfmu 0.7 regression: the same FMU instantiated and freed 100 times in one process
     (this crashed the host at the third instantiation before the launcher guard)."""
     from fmpy import extract
-    from fmpy.fmi2 import FMU2Slave
+    from orchestrator.fmu import Fmu
     path = fmu_dir / "DeadZoneActuator.fmu"
     md = read_model_description(str(path))
     unzip = extract(str(path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    for i in range(100):
-        s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName=f"i{i}")
-        s.instantiate()
-        s.setupExperiment(startTime=0)
-        s.enterInitializationMode()
-        s.exitInitializationMode()
-        s.setReal([vr["tau_c1"]], [10.0])
-        assert s.getReal([vr["tau1"]])[0] == pytest.approx(5.0)    # 10 - b_r with unit slope
-        s.doStep(0.0, 1e-3)
-        s.terminate()
-        s.freeInstance()
-        if i % 20 == 0:
-            gc.collect()
+    try:
+        for i in range(100):
+            f = Fmu(path, f"i{i}", md=md, unzip=unzip).instantiate()      # the one FMU driver
+            f.initialize()
+            f.set(["tau_c1"], [10.0])
+            assert f.get(["tau1"])[0] == pytest.approx(5.0)    # 10 - b_r with unit slope
+            f.slave.doStep(0.0, 1e-3)
+            assert f.free() is None
+            if i % 20 == 0:
+                gc.collect()
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)
 
 
 def test_all_fmus_in_one_process(fmu_dir):

@@ -26,10 +26,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from fmpy import read_model_description
 
 from orchestrator import hosts, scenarios
+from orchestrator.fmu import Fmu
 from orchestrator.master import CoSimulation
 
 REPO = Path(__file__).resolve().parent.parent
@@ -251,31 +251,21 @@ def run_c_host(host, unzipped, md, params="", tau=TAU, env=None, n_steps=N_STEPS
 
 
 def fmpy_run(fmu, params=None):
-    """The same experiment through fmpy in this process."""
-    md = read_model_description(str(fmu))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    unzip = extract(str(fmu))
-    s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="fmpy")
-    s.instantiate()
+    """The same experiment through fmpy in this process (the FMU driver, orchestrator/fmu.py)."""
+    f = Fmu(fmu, "fmpy").instantiate()
     try:
-        s.setupExperiment(startTime=0.0)
-        s.enterInitializationMode()
-        for name, value in (params or {}).items():
-            s.setReal([vr[name]], [value])
-        s.exitInitializationMode()
+        f.initialize(params)
         rows = []
         for k in range(N_STEPS + 1):
             t = k * STEP
             if k < N_STEPS:
-                s.setReal([vr[f"tau{i}"] for i in range(3)], TAU)
-            rows.append([t] + s.getReal([vr[n] for n in PLANT_RECORD]))
+                f.set([f"tau{i}" for i in range(3)], TAU)
+            rows.append([t] + list(f.get(PLANT_RECORD)))
             if k < N_STEPS:
-                s.doStep(t, STEP)
-        s.terminate()
+                f.slave.doStep(t, STEP)
     finally:
-        s.freeInstance()
-        shutil.rmtree(unzip, ignore_errors=True)
+        failure = f.free()
+    assert failure is None, failure
     return np.array(rows)
 
 

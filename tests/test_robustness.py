@@ -308,17 +308,8 @@ _CHILD = textwrap.dedent(r"""
     import gc, json, math, shutil, sys
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
-    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
-                           fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
-    from fmpy import calloc, free
+    from orchestrator.fmu import Fmu
     fmu_dir, mode, cases = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
-    messages = []
-    def log(env, inst, status, cat, msg):
-        messages.append((status, msg.decode() if msg else ""))
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(log)
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     def live(model):
         gc.collect()
         return sum(1 for o in gc.get_objects() if type(o).__name__ == model and hasattr(o, "log_queue"))
@@ -334,17 +325,13 @@ _CHILD = textwrap.dedent(r"""
         if model not in unzipped:          # once per FMU (instances may share an unzipped FMU)
             unzipped[model], descriptions[model] = extract(path), read_model_description(path)
         md, unzip = descriptions[model], unzipped[model]
-        var = {v.name: v for v in md.modelVariables}[param] if param else None
-        s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName=model)
-        s.instantiate(callbacks=cb, loggingOn=True)
-        s.setDebugLogging(True, ["logStatusWarning", "logStatusError", "logStatusFatal"])
-        del messages[:]
-        s.setupExperiment(startTime=0.0)
-        s.enterInitializationMode()
+        f = Fmu(path, model, md=md, unzip=unzip).instantiate()     # the one FMU driver
+        s = f.slave
+        del f.messages[:]
+        f.enter_initialization(0.0)
         r = {}
         if mode == "parameter":
-            {"Integer": s.setInteger, "Boolean": s.setBoolean}.get(var.type, s.setReal)([var.valueReference], [value])
+            f.set_parameters({param: value})
             outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
             r["initial_unknowns"] = s.getReal(outputs)     # a host may ask, with the bad parameter set
             r["exit"] = call(s.exitInitializationMode)
@@ -371,7 +358,7 @@ _CHILD = textwrap.dedent(r"""
         r["alive_before_free"] = live(model) if counted else 1
         s.freeInstance()
         r["alive_after_free"] = live(model) if counted else 0
-        r["errors"] = [m for st, m in messages if st >= 3]
+        r["errors"] = [m for st, m in f.messages if st >= 3]
         out.append(r)
     for folder in unzipped.values():
         shutil.rmtree(folder, ignore_errors=True)

@@ -1,7 +1,8 @@
-"""`spacerobot sweep` (orchestrator/sweep.py): the spec and its errors, the design, the cache
-keys, the metrics against the report's and the models', and the engine on Dask: a local
-cluster of 2 worker processes, a crashing worker, Ctrl-C, and a real `dask scheduler` with two
-`dask worker` processes giving the same rows as the local cluster.
+"""`spacerobot sweep` (orchestrator/sweeps/): the spec and its errors, the design, the cache
+keys, the one metrics function of the report and the sweeps, the metrics against the models',
+and the engine on Dask: a local cluster of 2 worker processes, a crashing worker (a worker
+plugin of this module), Ctrl-C, and a real `dask scheduler` with two `dask worker` processes
+giving the same rows as the local cluster.
 
 Short runs throughout (0.05-3 s of simulated time, tiny designs); the shipped studies run in
 their quick variants."""
@@ -19,8 +20,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from orchestrator import sweep
-from orchestrator.sweep import SweepSpecError, design, load_spec, make_task, parse_spec, run_sweep
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from orchestrator import sweeps as sweep
+from orchestrator.metrics import trajectory_metrics
+from orchestrator.sweeps import SweepSpecError, design, load_spec, make_task, parse_spec, run_sweep
+from orchestrator.sweeps import evaluation, records
+from orchestrator.sweeps import run as sweep_run
 
 PY = sys.executable
 DASK = Path(sys.executable).parent / "dask"
@@ -30,22 +36,34 @@ def spec_of(**raw):
     return parse_spec(raw)
 
 
-@pytest.fixture(scope="module")
-def hooks(tmp_path_factory):
-    """The test-only crash hook, enabled for this module's processes (set before the cluster
-    starts, so that its workers inherit it)."""
-    folder = tmp_path_factory.mktemp("hooks")
-    old = os.environ.get(sweep.TEST_HOOK_ENV)
-    os.environ[sweep.TEST_HOOK_ENV] = str(folder)
-    yield folder
-    if old is None:
-        del os.environ[sweep.TEST_HOOK_ENV]
-    else:
-        os.environ[sweep.TEST_HOOK_ENV] = old
+class CrashWorkers(WorkerPlugin):
+    """A crash hook for the tests, on the workers only: it wraps the workers' `evaluate` so that
+    a point setting `reference.duration` to a value of `always` makes its worker process exit
+    abruptly, and one of `once` on its first attempt only (a marker file in `folder`)."""
+
+    name = "test-sweep-crash"
+
+    def __init__(self, folder, always, once):
+        self.folder, self.always, self.once = str(folder), set(always), set(once)
+
+    def setup(self, worker):
+        self.original = original = evaluation.evaluate
+
+        def evaluate(task, ssp=None):
+            value = {f"{i}.{v}": x for i, v, x in task["overrides"]}.get("reference.duration")
+            marker = Path(self.folder) / f"crashed-{task['key']}"
+            if value in self.always or (value in self.once and not marker.exists()):
+                marker.touch()
+                os._exit(86)
+            return original(task, ssp)
+        evaluation.evaluate = evaluate
+
+    def teardown(self, worker):
+        evaluation.evaluate = self.original
 
 
 @pytest.fixture(scope="module")
-def client(hooks):
+def client():
     """One local cluster (2 single-threaded worker processes) for the module's sweeps."""
     with sweep.connect(workers=2) as c:
         yield c
@@ -65,15 +83,6 @@ def on_worker(client, fn, *args):
     process's default of one per core made the plant's small products 10-20 times slower on
     this 2-core machine under load."""
     return client.submit(fn, *args, pure=False).result()
-
-
-def report_metrics_of(ssp_dir, overrides, stop_time):
-    """orchestrator/report.py `metrics` of one practical_wAFA co-simulation (1 ms)."""
-    from orchestrator import scenarios
-    from orchestrator.master import CoSimulation
-    from orchestrator.report import metrics
-    spec = scenarios.load("practical_wAFA", ssp_dir).override(overrides)
-    return metrics(CoSimulation(spec, 1e-3, stop_time, record=sweep.RECORD, quiet=True).run())
 
 
 def monolithic_of(name, overrides, t_end):
@@ -143,8 +152,7 @@ BAD_SPECS = [
 
 
 @pytest.mark.parametrize("raw, message", BAD_SPECS, ids=[m for _, m in BAD_SPECS])
-def test_bad_spec_is_one_clear_error(raw, message, monkeypatch):
-    monkeypatch.delenv(sweep.TEST_HOOK_ENV, raising=False)     # the hook key must be unknown here
+def test_bad_spec_is_one_clear_error(raw, message):
     with pytest.raises(SweepSpecError) as info:
         parse_spec(raw)
     assert message in str(info.value)
@@ -227,9 +235,10 @@ def test_cache_key_is_the_point_and_the_versions():
     assert make_task(s, p[0], "code-b", None, None)["key"] != k[0]
     assert make_task(s, p[0], "code-a", "fmu-b", None)["key"] != k[0]
     t = make_task(s, p[2], "code-a", None, None)
-    assert t["overrides"] == ["actuator.b_r1=6.0"] and t["stop_time"] == 2.0 and t["window"] == [0.0, 2.0]
+    assert t["overrides"] == [["actuator", "b_r1", 6.0]] and t["stop_time"] == 2.0 and t["window"] == [0.0, 2.0]
     b = spec_of(scenario="paper_wAFA", grid={"slow_controller.use_approximator": [False]})
-    assert make_task(b, design(b)[0], "c", None, None)["overrides"] == ["slow_controller.use_approximator=false"]
+    typed = make_task(b, design(b)[0], "c", None, None)["overrides"]      # typed once, on the client
+    assert typed == [["slow_controller", "use_approximator", False]] and typed[0][2] is False
 
 
 def test_ssp_version_ignores_zip_timestamps_and_sees_every_byte_of_the_content():
@@ -254,29 +263,52 @@ def test_ssp_version_ignores_zip_timestamps_and_sees_every_byte_of_the_content()
     assert sweep.ssp_version(ssp(md.format(g="1"), "x = 2")) != v
 
 
-def test_code_version_covers_the_evaluation_section_only_of_this_module():
-    text = Path(sweep.__file__).read_text()
-    section = sweep._EVALUATION.search(text).group(0)
-    assert "def evaluate(" in section and "def trajectory_metrics(" in section and "def write_summary(" not in section
+def test_code_version_covers_the_evaluation_module_and_not_the_clients():
+    files = records.code_files()
+    assert "orchestrator/sweeps/evaluation.py" in files and "orchestrator/metrics.py" in files
+    assert "orchestrator/master.py" in files and "plant/integrator.py" in files
+    assert not {"orchestrator/sweeps/summary.py", "orchestrator/sweeps/engine.py", "orchestrator/cli.py"} & set(files)
 
 
 # ------------------------------------------------------------------------------ the metrics
+def test_one_metrics_function_of_the_report_and_the_sweeps():
+    """orchestrator/metrics.py `trajectory_metrics` (report.py `metrics` and a sweep's columns
+    both read it) on a trajectory with known values: e_i = a_i cos(t) sampled every 10 ms, the
+    window [1, 3] s; exact, since the function reads the very samples the expected values do."""
+    t = np.arange(0.0, 3.0 + 5e-3, 0.01)
+    a = (1e-3, 2e-2, 5e-2)
+    err = [ai * np.cos(t) for ai in a]
+    flex = {"xi1_1": 0.1 * np.exp(-((t - 1.5) / 0.3) ** 2), "chi": None}
+    tau = [np.full_like(t, 2.0), -3.0 * np.ones_like(t), None]
+    sel = (t >= 1.0 - 1e-9) & (t <= 3.0 + 1e-9)
+    m = trajectory_metrics(t, (1.0, 3.0), err, flex, {"tau": tau}, balance=1e-7 * t)
+    for i, ai in enumerate(a):
+        assert m["e_max"][i] == float(np.max(np.abs(err[i][sel])))
+        assert m["e_rms"][i] == float(np.sqrt(np.mean(err[i][sel] ** 2)))
+    assert m["flex"]["xi1_1"]["peak"] == pytest.approx(0.1, rel=1e-12) and m["flex"]["xi1_1"]["t_peak"] == 1.5
+    assert m["flex"]["chi"] is None and m["torque"]["tau"]["peak"] == [2.0, 3.0, None]
+    assert m["energy_residual"] == pytest.approx(3e-7, rel=1e-12) and m["t_end"] == t[-1]
+    # a run that stopped before the window's end has no window metrics; its peaks are kept
+    short = trajectory_metrics(t, (1.0, 4.0), err, flex, {"tau": tau})
+    assert short["e_max"] == [None] * 3 and short["flex"]["xi1_1"]["residual"] is None
+    assert short["flex"]["xi1_1"]["peak"] == m["flex"]["xi1_1"]["peak"] and short["energy_residual"] is None
+    # a sweep's row: the same numbers, NaN for what the function leaves empty
+    full = {n: flex["xi1_1"] * (k + 1) for k, n in enumerate(("xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi"))}
+    row = evaluation._trajectory(t, err, full, [tau[0], tau[1], tau[1]], 1e-7 * t, [1.0, 4.0])
+    assert math.isnan(row["e_max_q0"]) and row["peak_xi1_1"] == m["flex"]["xi1_1"]["peak"]
+    assert row["tau_max1"] == 3.0 and row["energy_residual"] == m["energy_residual"] and "diverged" not in row
+
+
 @pytest.mark.slow
-def test_cosimulation_metrics_are_the_reports(client, build_dir):
-    """One point equals orchestrator/report.py `metrics` of the same co-simulation (report's
-    window for a 2 s run: its last 2 s = [0, 2] s): the same numbers to the last bit, since both
-    read the same deterministic run."""
+def test_a_cosimulation_point_closes_its_energy_balance(client, build_dir):
+    """One co-simulation point on a worker (practical_wAFA, 1 ms, 2 s; its SSP sent with the
+    task): ok, not diverged, its run complete."""
     s = spec_of(scenario="practical_wAFA", stop_time=2.0, set={"actuator.b_r1": 4.0})
     ssp = (build_dir / "ssp" / "practical_wAFA.ssp").read_bytes()
-    task = make_task(s, design(s)[0], sweep.code_version(), sweep.ssp_version(ssp), "f" * 64)
+    task = make_task(s, design(s)[0], sweep.code_version(), sweep.ssp_version(ssp), "f" * 32)
     row = on_worker(client, sweep.evaluate, task, ssp)
     assert row["status"] == "ok" and row["diverged"] is False
-    m = on_worker(client, report_metrics_of, build_dir / "ssp", ["actuator.b_r1=4.0"], 2.0)
-    for i, c in enumerate(("q0", "q1", "q2")):
-        assert row[f"e_max_{c}"] == m["e_max"][i] and row[f"e_rms_{c}"] == m["e_rms"][i]
-        assert row[f"tau_max{i}"] == m["torque"]["tau"]["peak"][i]
-    for n in ("xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi"):
-        assert row[f"peak_{n}"] == m["flex"][n]["peak"]
+    assert all(row[c] > 0 for c in evaluation.COLUMNS if c.startswith(("e_max", "peak", "tau_max")))
     # work-energy balance with the held torques: the plant's RK4 error only, 1e-6 J being its
     # bound over 20 s (README, plant/integrator.py)
     assert row["energy_residual"] < 1e-6
@@ -329,7 +361,7 @@ def test_local_cluster_sweep_cache_and_outputs(client, tmp_path):
     assert rows(again.table).equals(rows(first.table))
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(sweep, "code_version", lambda: "0123456789abcdef")      # the client's only
+        mp.setattr(sweep_run, "code_version", lambda: "0123456789abcdef")      # the client's only
         other = run_sweep(s, out, client=client, progress=False, plots=False)
     assert (other.computed, other.reused, other.failed, other.engine_failed) == (0, 0, 6, 6)
     assert other.table["error"].str.startswith("engine: RuntimeError: this worker runs other project code").all()
@@ -389,20 +421,26 @@ def test_a_cached_point_survives_a_rebuild_into_a_fresh_folder(client, build_dir
 
 
 @pytest.mark.slow
-def test_a_crashing_worker_is_replaced_and_its_point_retried_once(client, hooks, tmp_path):
-    """`_test.crash`: "always" kills its worker process twice (the nanny replaces it each time):
-    a failed row, not cached; "once" dies on the first attempt and succeeds on the retry."""
-    s = spec_of(scenario="paper_wAFA", kind="stable-step",
-                grid={"_test.crash": ["none", "always", "once"]}, set={"plant.hub_inertia1": 0.05})
-    out = tmp_path / "crash"
-    r = run_sweep(s, out, client=client, progress=False)
-    t = r.table.set_index("_test.crash")
-    assert t.loc["none", "status"] == "ok" and t.loc["once", "status"] == "ok"
-    assert t.loc["once", "stable_step"] == t.loc["none", "stable_step"] > 0
-    assert t.loc["always", "status"] == "failed"
-    assert "worker process died while running this point, also when retried" in t.loc["always", "error"]
+def test_a_crashing_worker_is_replaced_and_its_point_retried_once(client, tmp_path):
+    """CrashWorkers: "always" (duration 6) kills its worker process twice (the nanny replaces it
+    each time, the plugin with it): a failed row, not cached; "once" (7) dies on the first attempt
+    and succeeds on the retry. The duration of a set-point reference (profile 0) changes nothing
+    of the stable step."""
+    client.register_plugin(CrashWorkers(tmp_path, always=[6.0], once=[7.0]))
+    try:
+        s = spec_of(scenario="paper_wAFA", kind="stable-step",
+                    grid={"reference.duration": [5.0, 6.0, 7.0]}, set={"plant.hub_inertia1": 0.05})
+        out = tmp_path / "crash"
+        r = run_sweep(s, out, client=client, progress=False)
+    finally:
+        client.unregister_worker_plugin(CrashWorkers.name)
+    t = r.table.set_index("reference.duration")
+    assert t.loc[5.0, "status"] == "ok" and t.loc[7.0, "status"] == "ok"
+    assert t.loc[7.0, "stable_step"] == t.loc[5.0, "stable_step"] > 0
+    assert t.loc[6.0, "status"] == "failed"
+    assert "worker process died while running this point, also when retried" in t.loc[6.0, "error"]
     assert r.engine_failed == 1
-    assert not (out / "points" / f"{t.loc['always', 'key']}.json").exists()
+    assert not (out / "points" / f"{t.loc[6.0, 'key']}.json").exists()
     client.wait_for_workers(2, timeout=60)       # both replacements are up for the next test
 
 

@@ -25,7 +25,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import stability, sweep, validation
+from orchestrator import stability, validation
+from orchestrator import sweeps as sweep
+from orchestrator.sweeps.engine import probe_scheduler
+from orchestrator.results import Results
 from orchestrator.system import SystemSpecError, check_value, read_ssp, typed_value
 
 REPO = Path(__file__).resolve().parent.parent
@@ -338,7 +341,7 @@ def actuator_reference(fmu_dir, tmp_path_factory):
     md = validation.read_fmu(path)
     names = [v.name for v in md.modelVariables if v.causality == "input"]
     t = validation.grid(19)
-    inputs = validation.Table(names, t, np.sin(np.outer(t * 300, np.arange(1, len(names) + 1))) * 10)
+    inputs = Results(names, t, np.sin(np.outer(t * 300, np.arange(1, len(names) + 1))) * 10)
     ref = validation.make_reference(path, md, inputs, "test signal", {}, {"git": "test"})
     assert ref.after_step is not None
     return path, ref
@@ -448,7 +451,7 @@ def test_a_real_dask_scheduler_passes_the_probe():
     from distributed import LocalCluster
     with LocalCluster(n_workers=0, processes=True, dashboard_address=":0") as cluster:
         assert cluster.scheduler_address.startswith("tcp://")
-        sweep.probe_scheduler(cluster.scheduler_address, 5.0)
+        probe_scheduler(cluster.scheduler_address, 5.0)
         with sweep.connect(scheduler=cluster.scheduler_address, timeout="5s") as client:
             assert client.scheduler_info()["address"] == cluster.scheduler_address
 

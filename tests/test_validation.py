@@ -1,4 +1,4 @@
-"""The component validation kit (orchestrator/validation.py): every FMU carries its reference
+"""The component validation kit (orchestrator/validation/): every FMU carries its reference
 results under extra/validation/ and passes them, on the compiled and the numpy path; a changed
 parameter fails naming the outputs; a repacked FMU still passes; bad input is one error line;
 the hosts docs/validation.md describes (fmpy.simulate_fmu, libcosim, Ecos) reproduce the files
@@ -21,6 +21,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from orchestrator import validation
+from orchestrator.results import Results
 from orchestrator.cli import main
 from plant import table1
 
@@ -101,7 +102,7 @@ def test_files_time_first_full_precision(kit, model):
         for kind, table in (("in", ref.inputs), ("ref", ref.expected)):
             text = zf.read(f"{validation.FOLDER}/{model}_{kind}.csv").decode()
             assert text.splitlines()[0].split(",")[0] == "time"
-            back = validation.Table.from_csv(text, kind)
+            back = Results.parse_csv(text, kind)
             assert back.names == table.names
             assert np.array_equal(back.values, table.values) and np.array_equal(back.time, table.time)
             assert np.array_equal(back.time, np.arange(len(back.time)) * validation.STEP)
@@ -142,7 +143,7 @@ def test_actuator_sees_every_region_and_both_boundaries(kit):
     loop_rows = validation.CLOSED_LOOP_STEPS + 1
     for j in (1, 2):
         b_l, b_r = md_start[f"b_l{j}"], md_start[f"b_r{j}"]
-        tc, tf = inputs.column(f"tau_c{j}"), inputs.column(f"tau_f{j}")
+        tc, tf = inputs[f"tau_c{j}"], inputs[f"tau_f{j}"]
         counts = validation.regions(tc, tf, b_l, b_r)
         assert all(n > 0 for n in counts.values()), (j, counts)
         loop = validation.regions(tc[:loop_rows], tf[:loop_rows], b_l, b_r)
@@ -154,8 +155,8 @@ def test_slow_controller_sees_its_transient(kit):
     command starts far outside the dead band (tens of N m) and comes back into it."""
     _, refs = kit
     ref = refs["SlowController"]
-    q = np.column_stack([ref.inputs.column(f"q{i}") for i in range(3)])
-    qd = np.column_stack([ref.inputs.column(f"qd{i}") for i in range(3)])
+    q = np.column_stack([ref.inputs[f"q{i}"] for i in range(3)])
+    qd = np.column_stack([ref.inputs[f"qd{i}"] for i in range(3)])
     assert np.array_equal(q[0], table1.Q_INITIAL) and np.array_equal(qd[0], table1.Q_DESIRED)
     err = np.abs(q - qd).max(axis=1)
     assert err[-50:].max() < 0.3 * err[0]
@@ -310,14 +311,14 @@ def test_other_step_with_held_inputs(kit, model, tolerance):
     assert "4 steps per reference step" in "\n".join(report.lines)
     if model == "SpaceRobotPlant":
         expected = refs[model].expected
-        rel = max(c.worst / np.max(np.abs(expected.column(c.name))) for c in report.checks)
+        rel = max(c.worst / np.max(np.abs(expected[c.name])) for c in report.checks)
         assert validation.ROUND_OFF.relative < rel < tolerance.relative / 3
 
 
 # ------------------------------------------------------------------------------ other hosts
-def _compare(result_columns, expected: "validation.Table", tol) -> float:
+def _compare(result_columns, expected: Results, tol) -> float:
     """Largest deviation over all outputs in units of each output's tolerance."""
-    return max(np.max(np.abs(np.asarray(result_columns[n]) - expected.column(n))) / tol.bound(expected.column(n))
+    return max(np.max(np.abs(np.asarray(result_columns[n]) - expected[n])) / tol.bound(expected[n])
                for n in expected.names)
 
 
@@ -415,12 +416,12 @@ def test_other_hosts_reproduce_the_documented_files(kit, host, module):
     if importlib.util.find_spec(module) is None:
         pytest.skip(f"{module} not installed (pip install -e '.[external]')")
     folder, refs = kit
-    from orchestrator.runs import REPO
+    from orchestrator.provenance import REPO
     res = subprocess.run([sys.executable, "-c", _HOST_RUN, host, str(folder), str(REPO), ",".join(HOST_MODELS)],
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     got = json.loads(res.stdout.strip().splitlines()[-1])
     for model in HOST_MODELS:
         want = _host_expectation(refs[model])
-        rows = validation.Table(want.names, want.time[1:], want.values[1:])
+        rows = Results(want.names, want.time[1:], want.values[1:])
         assert _compare(got[model], rows, validation.ROUND_OFF) <= 1.0, model

@@ -1,0 +1,64 @@
+"""The one results table: signals on a time grid, by name.
+
+The master records into it (names `instance.variable`), the validation keeps its inputs and
+references in it (names of one FMU's variables), the report and the plots read it.
+
+Two CSV forms, both `time` first and both reading back as the same doubles:
+`to_csv`/`from_csv` (a file, `%.17g`: what `spacerobot run` writes) and
+`csv_text`/`parse_csv` (text, `repr`: the shortest text that reads back as the same double,
+what the validation files inside every FMU hold).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+
+__all__ = ["Results"]
+
+
+@dataclass
+class Results:
+    """Recorded trajectories: `time` (n,), `values` (n, m) for the `names`."""
+
+    names: List[str]
+    time: np.ndarray
+    values: np.ndarray
+    metadata: dict = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.values[:, self.names.index(name)]
+
+    def to_csv(self, path):
+        header = "time," + ",".join(self.names)
+        np.savetxt(path, np.column_stack([self.time, self.values]), delimiter=",", header=header,
+                   comments="", fmt="%.17g")
+
+    @classmethod
+    def from_csv(cls, path) -> "Results":
+        with open(path) as f:
+            names = f.readline().strip().split(",")[1:]
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        return cls(names, data[:, 0], data[:, 1:])
+
+    def csv_text(self) -> str:
+        """`time` first, every value as repr (round-trips the double exactly)."""
+        lines = [",".join(["time"] + self.names)]
+        for t, row in zip(self.time, self.values):
+            lines.append(",".join([repr(float(t))] + [repr(float(v)) for v in row]))
+        return "\n".join(lines) + "\n"
+
+    @classmethod
+    def parse_csv(cls, text: str, origin: str) -> "Results":
+        """The table in `text` (`time` first); a ValueError naming `origin` if it is not one."""
+        lines = [line for line in text.splitlines() if line.strip()]
+        if not lines or lines[0].split(",")[0].strip() != "time":
+            raise ValueError(f"{origin}: not a reference table (the first column must be 'time')")
+        names = [n.strip() for n in lines[0].split(",")[1:]]
+        try:
+            data = np.array([[float(x) for x in line.split(",")] for line in lines[1:]], dtype=float)
+        except ValueError as exc:
+            raise ValueError(f"{origin}: unreadable value ({exc})") from None
+        data = data.reshape(len(lines) - 1, len(names) + 1)
+        return cls(names, data[:, 0], data[:, 1:])
