@@ -1,10 +1,16 @@
 /* A minimal FMI 2.0 co-simulation host in C (no Python in it): proves that our pythonfmu
  * FMUs run in a host process that is not Python (docs/hosts.md).
  *
- *   host FMU_DIR MODEL_ID GUID N_STEPS STEP PARAMS INPUTS OUTPUTS
+ *   host FMU_DIR MODEL_ID GUID N_STEPS STEP PARAMS INPUTS OUTPUTS [state]
+ *
+ * With "state" (the native FMUs, fmus/native/): fmi2GetFMUstate at step N_STEPS/2, then after
+ * the run fmi2SetFMUstate back to it and the second half replayed, then the state serialized,
+ * deserialized into a new one, set and replayed again; both replays must equal the first run
+ * bitwise (exit 1 naming the step otherwise); the states freed with fmi2FreeFMUstate.
  *
  * FMU_DIR   the extracted FMU (binaries/linux64/MODEL_ID.so, resources/)
- * PARAMS    "vr=value,vr=value" Real parameters set in initialization mode ("" for none)
+ * PARAMS    "vr=value,vr=value" Real parameters set in initialization mode ("" for none); an
+ *           item "ivr=value" is an Integer parameter (fmi2SetInteger)
  * INPUTS    "vr=value,..." Real inputs set before every doStep (held)
  * OUTPUTS   "vr,vr,..." Real outputs printed at every communication point
  *
@@ -74,6 +80,13 @@ static size_t parse_list(const char *spec, fmi2ValueReference *vr, fmi2Real *val
         return 1;                                                                   \
     }
 
+#define LOAD_INTO(name)                                                             \
+    name = (name##TYPE *)dlsym(lib, #name);                                         \
+    if (!name) {                                                                    \
+        fprintf(stderr, "error: %s not found in %s: %s\n", #name, path, dlerror()); \
+        return 1;                                                                   \
+    }
+
 #define CHECK(call, what, t)                                                            \
     do {                                                                                \
         fmi2Status st_ = (call);                                                        \
@@ -82,22 +95,43 @@ static size_t parse_list(const char *spec, fmi2ValueReference *vr, fmi2Real *val
                     (double)(t));                                                       \
             if (st_ == fmi2Discard) fmi2Terminate(c);                                   \
             fmi2FreeInstance(c);                                                        \
+            free(rows);                                                                 \
             return 1;                                                                   \
         }                                                                               \
     } while (0)
 
 int main(int argc, char **argv)
 {
-    if (argc != 9) {
-        fprintf(stderr, "usage: %s FMU_DIR MODEL_ID GUID N_STEPS STEP PARAMS INPUTS OUTPUTS\n", argv[0]);
+    if (argc != 9 && !(argc == 10 && strcmp(argv[9], "state") == 0)) {
+        fprintf(stderr, "usage: %s FMU_DIR MODEL_ID GUID N_STEPS STEP PARAMS INPUTS OUTPUTS [state]\n", argv[0]);
         return 2;
     }
+    int with_state = argc == 10;
     const char *dir = argv[1], *model = argv[2], *guid = argv[3];
     long n_steps = strtol(argv[4], NULL, 10);
     double h = strtod(argv[5], NULL);
     fmi2ValueReference p_vr[MAX_VARS], in_vr[MAX_VARS], out_vr[MAX_VARS];
     fmi2Real p_val[MAX_VARS], in_val[MAX_VARS], out_val[MAX_VARS];
-    size_t n_p = parse_list(argv[6], p_vr, p_val);
+    /* the Integer items ("ivr=value") of PARAMS apart from the Real ones */
+    char real_spec[4096] = "", int_spec[4096] = "";
+    for (const char *p = argv[6]; p && *p;) {
+        const char *end = strchr(p, ',');
+        size_t len = end ? (size_t)(end - p) : strlen(p);
+        char *dst = *p == 'i' ? int_spec : real_spec;
+        const char *item = *p == 'i' ? p + 1 : p;
+        size_t used = strlen(dst), n = len - (size_t)(item - p);
+        if (used + n + 2 < sizeof real_spec) {
+            if (used) strcat(dst, ",");
+            strncat(dst, item, n);
+        }
+        p = end ? end + 1 : NULL;
+    }
+    size_t n_p = parse_list(real_spec, p_vr, p_val);
+    fmi2ValueReference i_vr[MAX_VARS];
+    fmi2Real i_real[MAX_VARS];
+    fmi2Integer i_val[MAX_VARS];
+    size_t n_i = parse_list(int_spec, i_vr, i_real);
+    for (size_t i = 0; i < n_i; i++) i_val[i] = (fmi2Integer)i_real[i];
     size_t n_in = parse_list(argv[7], in_vr, in_val);
     size_t n_out = parse_list(argv[8], out_vr, NULL);
 
@@ -120,11 +154,27 @@ int main(int argc, char **argv)
     LOAD(fmi2EnterInitializationMode)
     LOAD(fmi2ExitInitializationMode)
     LOAD(fmi2SetReal)
+    LOAD(fmi2SetInteger)
     LOAD(fmi2GetReal)
     LOAD(fmi2DoStep)
     LOAD(fmi2Terminate)
     LOAD(fmi2FreeInstance)
+    fmi2GetFMUstateTYPE *fmi2GetFMUstate = NULL;
+    fmi2SetFMUstateTYPE *fmi2SetFMUstate = NULL;
+    fmi2FreeFMUstateTYPE *fmi2FreeFMUstate = NULL;
+    fmi2SerializedFMUstateSizeTYPE *fmi2SerializedFMUstateSize = NULL;
+    fmi2SerializeFMUstateTYPE *fmi2SerializeFMUstate = NULL;
+    fmi2DeSerializeFMUstateTYPE *fmi2DeSerializeFMUstate = NULL;
+    if (with_state) {
+        LOAD_INTO(fmi2GetFMUstate)
+        LOAD_INTO(fmi2SetFMUstate)
+        LOAD_INTO(fmi2FreeFMUstate)
+        LOAD_INTO(fmi2SerializedFMUstateSize)
+        LOAD_INTO(fmi2SerializeFMUstate)
+        LOAD_INTO(fmi2DeSerializeFMUstate)
+    }
 
+    double *rows = NULL;                        /* the run's outputs, for the replays ("state") */
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
     fmi2Component c = fmi2Instantiate("c_host", fmi2CoSimulation, guid, resources, &callbacks,
                                       fmi2False, fmi2True);
@@ -139,17 +189,62 @@ int main(int argc, char **argv)
     CHECK(fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0), "fmi2SetupExperiment", 0.0);
     CHECK(fmi2EnterInitializationMode(c), "fmi2EnterInitializationMode", 0.0);
     if (n_p) CHECK(fmi2SetReal(c, p_vr, n_p, p_val), "fmi2SetReal (parameters)", 0.0);
+    if (n_i) CHECK(fmi2SetInteger(c, i_vr, n_i, i_val), "fmi2SetInteger (parameters)", 0.0);
     CHECK(fmi2ExitInitializationMode(c), "fmi2ExitInitializationMode", 0.0);
 
-    for (long k = 0;; k++) {
-        double t = k * h;                       /* from the step count, never accumulated */
-        if (k < n_steps && n_in) CHECK(fmi2SetReal(c, in_vr, n_in, in_val), "fmi2SetReal", t);
-        CHECK(fmi2GetReal(c, out_vr, n_out, out_val), "fmi2GetReal", t);
-        printf("%.17g", t);
-        for (size_t i = 0; i < n_out; i++) printf(" %.17g", out_val[i]);
-        printf("\n");
-        if (k == n_steps) break;
-        CHECK(fmi2DoStep(c, t, h, fmi2True), "fmi2DoStep", t);
+    long half = n_steps / 2;
+    fmi2FMUstate saved = NULL;
+    rows = with_state ? (double *)calloc((size_t)(n_steps + 1) * (n_out ? n_out : 1), sizeof(double)) : NULL;
+    if (with_state && !rows) {
+        fprintf(stderr, "error: out of memory\n");
+        fmi2FreeInstance(c);
+        return 1;
+    }
+    /* pass 0: the run (printed); passes 1 and 2: the second half replayed from the saved state,
+     * then from its serialized copy */
+    for (int pass = 0; pass < (with_state ? 3 : 1); pass++) {
+        if (pass > 0) {
+            if (pass == 2) {
+                size_t size = 0;
+                CHECK(fmi2SerializedFMUstateSize(c, saved, &size), "fmi2SerializedFMUstateSize", half * h);
+                fmi2Byte *bytes = (fmi2Byte *)malloc(size ? size : 1);
+                fmi2FMUstate copy = NULL;
+                fmi2Status st = bytes ? fmi2SerializeFMUstate(c, saved, bytes, size) : fmi2Error;
+                if (st == fmi2OK) st = fmi2DeSerializeFMUstate(c, bytes, size, &copy);
+                free(bytes);
+                CHECK(st, "fmi2SerializeFMUstate/fmi2DeSerializeFMUstate", half * h);
+                CHECK(fmi2FreeFMUstate(c, &saved), "fmi2FreeFMUstate", half * h);
+                saved = copy;
+                fprintf(stderr, "state: %lu bytes serialized\n", (unsigned long)size);
+            }
+            CHECK(fmi2SetFMUstate(c, saved), "fmi2SetFMUstate", half * h);
+        }
+        for (long k = pass ? half : 0;; k++) {
+            double t = k * h;                       /* from the step count, never accumulated */
+            if (k < n_steps && n_in) CHECK(fmi2SetReal(c, in_vr, n_in, in_val), "fmi2SetReal", t);
+            if (with_state && pass == 0 && k == half)
+                CHECK(fmi2GetFMUstate(c, &saved), "fmi2GetFMUstate", t);
+            CHECK(fmi2GetReal(c, out_vr, n_out, out_val), "fmi2GetReal", t);
+            if (pass == 0) {
+                printf("%.17g", t);
+                for (size_t i = 0; i < n_out; i++) printf(" %.17g", out_val[i]);
+                printf("\n");
+                if (rows) memcpy(rows + k * n_out, out_val, n_out * sizeof(double));
+            } else if (memcmp(rows + k * n_out, out_val, n_out * sizeof(double)) != 0) {
+                fprintf(stderr, "error: replay %d from the saved state differs at t=%.17g\n", pass, t);
+                fmi2FreeFMUstate(c, &saved);
+                fmi2FreeInstance(c);
+                free(rows);
+                return 1;
+            }
+            if (k == n_steps) break;
+            CHECK(fmi2DoStep(c, t, h, fmi2True), "fmi2DoStep", t);
+        }
+    }
+    if (with_state) {
+        fprintf(stderr, "state: both replays equal the run bitwise from t=%.17g\n", half * h);
+        CHECK(fmi2FreeFMUstate(c, &saved), "fmi2FreeFMUstate", n_steps * h);
+        free(rows);
     }
     fflush(stdout);
     CHECK(fmi2Terminate(c), "fmi2Terminate", n_steps * h);

@@ -1,0 +1,77 @@
+/* The contract between the generic FMI 2.0 wrapper (fmi2Functions.c) and one model file
+ * (fmus/native/models/<model>.c), in the manner of the Modelica Reference-FMUs.
+ *
+ * The wrapper owns every variable's value: `v`, one double per value reference (the value
+ * references are 0..n_vars-1; Integer and Boolean values are held exactly as doubles), plus
+ * the model's state (`state`, n_state doubles, saved in an FMU state) and its derived data
+ * (`work`, work_size bytes, rebuilt by `setup` from the parameters, never saved). A model file
+ * defines one `const sr_model SR_MODEL` from its generated configuration header
+ * (<model>_config.h, made by fmus/native_build.py from the pythonfmu FMU's model description:
+ * the variable table and the value-reference names). Plain C99; no global state.
+ */
+#ifndef SR_MODEL_H
+#define SR_MODEL_H
+
+#include <stddef.h>
+
+#if defined(__GNUC__)
+#define SR_UNUSED __attribute__((unused))   /* generated tables a model may not read */
+#else
+#define SR_UNUSED
+#endif
+
+enum { SR_REAL, SR_INTEGER, SR_BOOLEAN };
+enum { SR_PARAMETER, SR_INPUT, SR_OUTPUT };
+
+typedef struct {
+    const char *name;
+    int type;           /* SR_REAL, SR_INTEGER, SR_BOOLEAN */
+    int causality;      /* SR_PARAMETER (fixed), SR_INPUT (continuous), SR_OUTPUT (continuous) */
+    double start;       /* parameters and inputs; 0 for outputs */
+} sr_var;
+
+/* Messages: a hook writes the reason of a refusal into an sr_msg (`sr_fail`: what the Python
+ * model raises, without the instance name); `sr_log.warn` sends a warning through the host's
+ * logger (the wrapper prefixes the instance name). */
+typedef struct {
+    char *text;
+    size_t size;
+} sr_msg;
+
+typedef struct {
+    void *instance;
+    void (*warn)(void *instance, const char *text);
+} sr_log;
+
+typedef struct {
+    const char *identifier;     /* modelIdentifier */
+    const char *guid;
+    size_t n_vars;
+    const sr_var *vars;         /* by value reference */
+    int feedthrough;            /* outputs depend directly on inputs (computed on read) */
+    size_t n_state;             /* doubles of state saved in an FMU state */
+    size_t work_size;           /* bytes of derived data */
+    /* Validate the parameters in v and build `work`; 0, or nonzero with the reason in msg
+     * ("b_l1=1.0: must be < 0 (...)"). Called when initialization ends (after the wrapper found
+     * every Real parameter finite), for outputs read before (any values), and on a state's
+     * parameters before it is restored. */
+    int (*setup)(const double *v, void *work, sr_msg *msg);
+    /* The state at its initial value. */
+    void (*reset)(const double *v, const void *work, double *state);
+    /* Outputs into v from the inputs (and t, the current communication point). */
+    void (*outputs)(double *v, const void *work, const double *state, double t);
+    /* One communication step from t over h (inputs finite, h > 0 finite); 0, or nonzero with
+     * the reason in msg. Outputs are recomputed by the wrapper afterwards. */
+    int (*step)(const double *v, const void *work, double *state, double t, double h, const sr_log *log,
+                sr_msg *msg);
+} sr_model;
+
+extern const sr_model SR_MODEL;
+
+/* Shared by the models: the message formatting of the Python models. */
+int sr_fail(sr_msg *msg, const char *format, ...);
+/* repr(float) of Python: the shortest text that reads back as the same double ("1.0", "1e-05",
+ * "nan", "inf"); buf of at least 32 chars. */
+const char *sr_repr(double x, char *buf);
+
+#endif
