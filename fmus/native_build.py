@@ -13,7 +13,11 @@ fmus/model_description.py generate it from the parameter tables and registration
 - the C header of the model file (`<Model>_config.h`, `config_header`) is generated from it:
   the variable table by value reference, `VR_<name>` for each variable, `SR_VRS_<family>` for
   each numbered family (b_l1, b_l2 -> SR_VRS_b_l), and from the Python tables what the model
-  description does not hold (the integer choices' texts, the chatter-watch constants).
+  description does not hold (the integer choices' texts, the chatter-watch constants, the plant's
+  structure: PLANT_MODES, fixed when the FMU is built).
+
+A model file may need C files beyond itself (MODELS: the plant's set-up, fmus/native/*.c), compiled
+with it and shipped under sources/ at their repository paths.
 
 The FMU, `<out>/<Model>.fmu`: modelDescription.xml, binaries/<platform>/<Model>.so and
 sources/ (what was compiled, with the command in sources/README.txt), written reproducibly
@@ -60,11 +64,22 @@ def _chatter_constants() -> Dict[str, object]:
     return {"CHATTER_STEPS": dead_zone_fmu.CHATTER_STEPS, "CHATTER_MIN": float(dead_zone_fmu.CHATTER_MIN)}
 
 
+def _plant_constants() -> Dict[str, object]:
+    from fmus.plant_fmu import SpaceRobotPlant
+    from plant.parameters import StateLayout
+    modes = tuple(SpaceRobotPlant.MODES)
+    return {"PLANT_N_LINKS": len(modes), "PLANT_MODES": modes, "PLANT_N": StateLayout(modes).n}
+
+
+_PLANT_C = ("fmus/native/plant_checks.c", "fmus/native/plant_setup.c", "fmus/native/eigen.c")
 # model -> (model file in fmus/native/models, repository files it #includes by path under sources/,
-#           constants from the Python sources)
+#           constants from the Python sources, further repository C files compiled with it)
 MODELS = {
-    "Reference": ("reference.c", (), dict),
-    "DeadZoneActuator": ("dead_zone.c", ("controllers/kernel.c", "plant/kernel_common.h"), _chatter_constants),
+    "Reference": ("reference.c", (), dict, ()),
+    "DeadZoneActuator": ("dead_zone.c", ("controllers/kernel.c", "plant/kernel_common.h"), _chatter_constants, ()),
+    "SpaceRobotPlant": ("plant.c", ("plant/kernel.c", "plant/kernel_common.h", "fmus/native/plant_checks.h",
+                                    "fmus/native/plant_setup.h", "fmus/native/eigen.h", "fmus/native/pyfmt.h"),
+                        _plant_constants, _PLANT_C),
 }
 
 
@@ -127,6 +142,8 @@ def _c_value(v) -> str:
         return str(v)
     if isinstance(v, float):
         return repr(v)
+    if isinstance(v, tuple):      # an array initializer
+        return "{" + ", ".join(_c_value(x) for x in v) + "}"
     return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
@@ -187,21 +204,21 @@ def config_header(model: str, xml: bytes, guid: str) -> str:
 # ------------------------------------------------------------------ build
 def _compile_command(cc: str, model: str, out: str) -> list:
     from plant import native
-    file = MODELS[model][0]
+    file, _, _, sources = MODELS[model]
     return [cc, *native.CFLAGS, *EXTRA_CFLAGS, "-Wall", "-Wextra", "-Iinclude", "-Iconfig", "-I.", "-o", out,
-            "fmi2/fmi2Functions.c", f"models/{file}", "-Wl,--version-script=exports.map", *native.LIBS]
+            "fmi2/fmi2Functions.c", f"models/{file}", *sources, "-Wl,--version-script=exports.map", *native.LIBS]
 
 
 def source_members(model: str, xml: bytes, guid: str) -> list:
     """The sources/ members of the native FMU (the layout the compile command expects)."""
-    file, extra, _ = MODELS[model]
+    file, extra, _, sources = MODELS[model]
     members = [(f"sources/include/{h}", (NATIVE / "include" / h).read_bytes()) for h in FMI_HEADERS]
     members += [("sources/fmi2/fmi2Functions.c", (NATIVE / "fmi2" / "fmi2Functions.c").read_bytes()),
                 ("sources/fmi2/model.h", (NATIVE / "fmi2" / "model.h").read_bytes()),
                 (f"sources/models/{file}", (NATIVE / "models" / file).read_bytes()),
                 (f"sources/config/{model}_config.h", config_header(model, xml, guid).encode()),
                 ("sources/exports.map", EXPORTS.encode())]
-    members += [(f"sources/{path}", (REPO / path).read_bytes()) for path in extra]
+    members += [(f"sources/{path}", (REPO / path).read_bytes()) for path in (*extra, *sources)]
     return members
 
 

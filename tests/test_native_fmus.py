@@ -83,33 +83,37 @@ def _typed(sv):
     return typed
 
 
-def test_model_description_is_the_pythonfmu_ones_field_by_field(built):
+def assert_same_model_description(py_fmu, nat_fmu, model):
     """Every variable's name, value reference, causality, variability, initial, description,
     type, start and unit; the units, log categories, default experiment and model structure
     (dependencies) identical; of the header only GUID and generation tool differ, of
     CoSimulation only the capability flags (the modelIdentifier is the same: a drop-in)."""
+    a = ET.fromstring(zipfile.ZipFile(py_fmu).read("modelDescription.xml"))
+    b = ET.fromstring(zipfile.ZipFile(nat_fmu).read("modelDescription.xml"))
+    va, vb = list(a.find("ModelVariables")), list(b.find("ModelVariables"))
+    assert len(va) == len(vb) > 0
+    for x, y in zip(va, vb):
+        assert x.attrib == y.attrib, x.get("name")
+        tx, ty = _typed(x), _typed(y)
+        assert (tx.tag, tx.attrib) == (ty.tag, ty.attrib), x.get("name")
+    for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment", "ModelStructure"):
+        assert ET.tostring(a.find(tag)) == ET.tostring(b.find(tag)), tag
+    assert {k: v for k, v in a.attrib.items() if k not in ("guid", "generationTool")} == \
+           {k: v for k, v in b.attrib.items() if k not in ("guid", "generationTool")}
+    assert a.get("guid") != b.get("guid")
+    ca, cb = a.find("CoSimulation").attrib, b.find("CoSimulation").attrib
+    assert ca["modelIdentifier"] == cb["modelIdentifier"] == model
+    assert cb["needsExecutionTool"] == "false" and cb["canNotUseMemoryManagementFunctions"] == "false"
+    assert cb["canGetAndSetFMUstate"] == cb["canSerializeFMUstate"] == "true"
+    # the validation kit's view of the interface: equal
+    from orchestrator.validation import interface
+    assert interface(read_fmu(py_fmu)) == interface(read_fmu(nat_fmu))
+
+
+def test_model_description_is_the_pythonfmu_ones_field_by_field(built):
     py, nat = built
     for model in MODELS:
-        a = ET.fromstring(zipfile.ZipFile(py / f"{model}.fmu").read("modelDescription.xml"))
-        b = ET.fromstring(zipfile.ZipFile(nat / f"{model}.fmu").read("modelDescription.xml"))
-        va, vb = list(a.find("ModelVariables")), list(b.find("ModelVariables"))
-        assert len(va) == len(vb) > 0
-        for x, y in zip(va, vb):
-            assert x.attrib == y.attrib, x.get("name")
-            tx, ty = _typed(x), _typed(y)
-            assert (tx.tag, tx.attrib) == (ty.tag, ty.attrib), x.get("name")
-        for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment", "ModelStructure"):
-            assert ET.tostring(a.find(tag)) == ET.tostring(b.find(tag)), tag
-        assert {k: v for k, v in a.attrib.items() if k not in ("guid", "generationTool")} == \
-               {k: v for k, v in b.attrib.items() if k not in ("guid", "generationTool")}
-        assert a.get("guid") != b.get("guid")
-        ca, cb = a.find("CoSimulation").attrib, b.find("CoSimulation").attrib
-        assert ca["modelIdentifier"] == cb["modelIdentifier"] == model
-        assert cb["needsExecutionTool"] == "false" and cb["canNotUseMemoryManagementFunctions"] == "false"
-        assert cb["canGetAndSetFMUstate"] == cb["canSerializeFMUstate"] == "true"
-        # the validation kit's view of the interface: equal
-        from orchestrator.validation import interface
-        assert interface(read_fmu(py / f"{model}.fmu")) == interface(read_fmu(nat / f"{model}.fmu"))
+        assert_same_model_description(py / f"{model}.fmu", nat / f"{model}.fmu", model)
 
 
 def test_generated_header_holds_every_variable_at_its_value_reference(built):

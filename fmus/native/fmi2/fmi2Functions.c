@@ -194,6 +194,26 @@ static void fail_inputs(Instance *c, double t)
     set_failure(c, text);
 }
 
+/* The model's setup with the host's memory callbacks; a model's work is released (what setup
+ * allocated in it) before the wrapper frees it. */
+static int model_setup(const Instance *c, const double *v, void *work, sr_msg *msg)
+{
+    sr_memory mem;
+    mem.alloc = c->cb.allocateMemory;
+    mem.free = c->cb.freeMemory;
+    return c->m->setup(v, work, &mem, msg);
+}
+
+static void free_work(const Instance *c, void *work)
+{
+    sr_memory mem;
+    if (!work) return;
+    mem.alloc = c->cb.allocateMemory;
+    mem.free = c->cb.freeMemory;
+    if (c->m->release) c->m->release(work, &mem);
+    c->cb.freeMemory(work);
+}
+
 static void outputs_now(Instance *c) { c->m->outputs(c->v, c->work, c->state, c->time); }
 
 /* Direct feedthrough computed on read; before initialization ends, from the current parameters
@@ -207,7 +227,7 @@ static void refresh(Instance *c)
         if (!c->preview_valid) {
             c->preview_valid = 1;
             c->preview_broken = 0;
-            if (c->m->setup(c->v, c->work, &msg)) {
+            if (model_setup(c, c->v, c->work, &msg)) {
                 c->preview_broken = 1;
                 logf_(c, fmi2Warning, "outputs not computable yet: %s", text);
             } else
@@ -325,7 +345,7 @@ void fmi2FreeInstance(fmi2Component comp)
     release(c->v);
     release(c->good);
     release(c->state);
-    release(c->work);
+    free_work(c, c->work);
     release(c);
 }
 
@@ -377,7 +397,7 @@ static int check_parameters(const Instance *c, const double *v, void *work, sr_m
     for (i = 0; i < c->m->n_vars; i++)
         if (c->m->vars[i].causality == SR_PARAMETER && c->m->vars[i].type == SR_REAL && !isfinite(v[i]))
             return sr_fail(msg, "%s=%s: must be finite", c->m->vars[i].name, sr_repr(v[i], r));
-    return c->m->setup(v, work, msg);
+    return model_setup(c, v, work, msg);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
@@ -795,6 +815,17 @@ static void expect_u32(Reader *r, const char *field, uint32_t want)
     if (!r->bad && x != want) r->bad = sr_fail(r->msg, "field %s: %u, this FMU's is %u", field, x, want);
 }
 
+/* The parameters in v are the instance's, bitwise, and its work was built from them (it is
+ * initialized): a state with them needs no set-up (the plant's takes milliseconds). */
+static int same_parameters(const Instance *c, const double *v)
+{
+    size_t i;
+    if (!c->initialized) return 0;
+    for (i = 0; i < c->m->n_vars; i++)
+        if (c->m->vars[i].causality == SR_PARAMETER && memcmp(&v[i], &c->v[i], sizeof(double)) != 0) return 0;
+    return 1;
+}
+
 /* Decode and check `bytes` against this FMU into the given arrays (not the instance's); 0, or
  * nonzero with the reason. `work` is scratch for the model's setup. */
 static int decode(const Instance *c, const unsigned char *bytes, size_t size, int *phase, int *initialized,
@@ -848,7 +879,7 @@ static int decode(const Instance *c, const unsigned char *bytes, size_t size, in
     }
     for (i = 0; i < c->m->n_state; i++)
         if (!isfinite(state[i])) return sr_fail(msg, "field state[%lu]: %s, must be finite", (unsigned long)i, sr_repr(state[i], rb));
-    if (*initialized && check_parameters(c, v, work, &setup_msg))
+    if (*initialized && !same_parameters(c, v) && check_parameters(c, v, work, &setup_msg))
         return sr_fail(msg, "the state's parameters are invalid: %s", inner);
     return 0;
 }
@@ -917,10 +948,11 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
     else if (decode(c, s->bytes, s->size, &phase, &initialized, &failed, failure, &time, v, state, work, &msg))
         status = REFUSE(c, "fmi2SetFMUstate refused, the instance is unchanged: %s", text);
     else {
+        const int rebuild = initialized && !same_parameters(c, v);
         memcpy(c->v, v, c->m->n_vars * sizeof(double));
         memcpy(c->good, v, c->m->n_vars * sizeof(double));
         memcpy(c->state, state, c->m->n_state * sizeof(double));
-        if (initialized) check_parameters(c, c->v, c->work, &msg);   /* accepted by decode: rebuilt here */
+        if (rebuild) check_parameters(c, c->v, c->work, &msg);   /* accepted by decode: rebuilt here */
         c->phase = phase;
         c->initialized = initialized;
         c->failed = failed;
@@ -932,7 +964,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
     }
     if (v) c->cb.freeMemory(v);
     if (state) c->cb.freeMemory(state);
-    if (work) c->cb.freeMemory(work);
+    free_work(c, work);
     return status;
 }
 
@@ -1002,6 +1034,6 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
     }
     if (v) c->cb.freeMemory(v);
     if (state) c->cb.freeMemory(state);
-    if (work) c->cb.freeMemory(work);
+    free_work(c, work);
     return status;
 }

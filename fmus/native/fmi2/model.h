@@ -43,6 +43,13 @@ typedef struct {
     void (*warn)(void *instance, const char *text);
 } sr_log;
 
+/* Memory for a model's derived data beyond `work` (sizes known only from the parameters): the
+ * host's callbacks (fmi2CallbackFunctions allocateMemory, zeroed, and freeMemory). */
+typedef struct {
+    void *(*alloc)(size_t nobj, size_t size);
+    void (*free)(void *obj);
+} sr_memory;
+
 typedef struct {
     const char *identifier;     /* modelIdentifier */
     const char *guid;
@@ -54,8 +61,11 @@ typedef struct {
     /* Validate the parameters in v and build `work`; 0, or nonzero with the reason in msg
      * ("b_l1=1.0: must be < 0 (...)"). Called when initialization ends (after the wrapper found
      * every Real parameter finite), for outputs read before (any values), and on a state's
-     * parameters before it is restored. */
-    int (*setup)(const double *v, void *work, sr_msg *msg);
+     * parameters before it is restored (not when they are the initialized instance's own,
+     * bitwise: its work is theirs already). `work` starts zeroed and may hold what an earlier call
+     * allocated through `mem` (reuse or free it); the wrapper calls `release` (if not NULL) before
+     * it frees a `work`. */
+    int (*setup)(const double *v, void *work, const sr_memory *mem, sr_msg *msg);
     /* The state at its initial value. */
     void (*reset)(const double *v, const void *work, double *state);
     /* Outputs into v from the inputs (and t, the current communication point). */
@@ -64,6 +74,8 @@ typedef struct {
      * the reason in msg. Outputs are recomputed by the wrapper afterwards. */
     int (*step)(const double *v, const void *work, double *state, double t, double h, const sr_log *log,
                 sr_msg *msg);
+    /* Free what setup allocated in `work` through `mem` (NULL: nothing is allocated). */
+    void (*release)(void *work, const sr_memory *mem);
 } sr_model;
 
 extern const sr_model SR_MODEL;

@@ -25,7 +25,7 @@ typedef struct {
 #define REVERSALS (2 * N1)
 #define WARNED (3 * N1)
 
-static int setup(const double *v, void *work, sr_msg *msg)
+static int setup(const double *v, void *work, const sr_memory *mem, sr_msg *msg)
 {
     static const char *const FIELD[4] = {"b_l", "b_r", "m_l", "m_r"};
     const unsigned *const VRS[4] = {SR_VRS_b_l, SR_VRS_b_r, SR_VRS_m_l, SR_VRS_m_r};
@@ -35,6 +35,7 @@ static int setup(const double *v, void *work, sr_msg *msg)
     double *dst[4];
     char r[32];
     int f, j;
+    (void)mem;
     dst[0] = w->b_l, dst[1] = w->b_r, dst[2] = w->m_l, dst[3] = w->m_r;
     if (!(v[VR_arrangement] >= 0 && v[VR_arrangement] < SR_N_CHOICES_arrangement))
         return sr_fail(msg, "arrangement=%.0f: must be %s", v[VR_arrangement], SR_CHOICES_arrangement);
@@ -108,4 +109,4 @@ static int step(const double *v, const void *work, double *state, double t, doub
 }
 
 const sr_model SR_MODEL = {SR_IDENTIFIER, SR_GUID, SR_N_VARS, SR_VARS, 1, 3 * N1 + 1, sizeof(Work),
-                           setup, reset, outputs, step};
+                           setup, reset, outputs, step, NULL};

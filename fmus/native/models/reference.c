@@ -10,10 +10,11 @@
 
 #define N1 SR_N_q_desired
 
-static int setup(const double *v, void *work, sr_msg *msg)
+static int setup(const double *v, void *work, const sr_memory *mem, sr_msg *msg)
 {
     char r[32];
     int i;
+    (void)mem;
     (void)work;
     if (!(v[VR_profile] >= 0 && v[VR_profile] < SR_N_CHOICES_profile))
         return sr_fail(msg, "profile=%.0f: must be %s", v[VR_profile], SR_CHOICES_profile);
@@ -65,4 +66,4 @@ static void outputs(double *v, const void *work, const double *state, double t)
     }
 }
 
-const sr_model SR_MODEL = {SR_IDENTIFIER, SR_GUID, SR_N_VARS, SR_VARS, 0, 0, 0, setup, reset, outputs, NULL};
+const sr_model SR_MODEL = {SR_IDENTIFIER, SR_GUID, SR_N_VARS, SR_VARS, 0, 0, 0, setup, reset, outputs, NULL, NULL};
