@@ -55,15 +55,21 @@ MUTATIONS = [
              "the dead zone's right boundary moved by 1 % (numpy model)"),
     Mutation("dead_zone_default_1pct", "controllers/chosen_values.py", "DEAD_ZONE_B_R = (5.0, 5.0)",
              "DEAD_ZONE_B_R = (5.05, 5.05)", "the shipped right widths moved by 1 %"),
-    Mutation("dead_zone_strict_boundary", "controllers/dead_zone.py", "out = np.where(t >= p._br,",
-             "out = np.where(t > p._br,", ">= turned into > at the right boundary (differs only on it)"),
+    # (">=" -> ">" at the right boundary was tried and is an equivalent mutant: at t = b_r both
+    # branches give 0, so no test can tell them apart; it is not counted)
+    Mutation("dead_zone_arrangement_swapped", "controllers/kernel.c",
+             "tau[i] = C->arrangement == 0 ? dead_zone(C, i - 1, tc[i]) + tf[i]",
+             "tau[i] = C->arrangement != 0 ? dead_zone(C, i - 1, tc[i]) + tf[i]",
+             "the two actuator arrangements swapped in the C kernel (tau_f added after or before the dead zone)"),
     Mutation("lqr_gain_transposed", "controllers/lqr.py", "K = np.linalg.solve(Rd + Bd.T @ Xi @ Bd, Bd.T @ Xi @ Ad + Nd.T)",
              "K = np.linalg.solve(Rd + Bd.T @ Xi @ Bd, Bd.T @ Xi.T @ Ad.T + Nd.T)",
              "the discrete LQR gain formula with A transposed (practical scenarios)"),
     Mutation("lqr_continuous_transposed", "controllers/lqr.py", "    Xi = solve_continuous_are(A, B, Q, R)",
              "    Xi = solve_continuous_are(A.T, B, Q, R)", "the continuous Riccati equation with A transposed (paper)"),
-    Mutation("fuzzy_width_x2", "controllers/fuzzy.py", "        self.widths = w\n", "        self.widths = 2 * w\n",
-             "every fuzzy membership twice as wide"),
+    Mutation("fuzzy_width_x2", "controllers/fuzzy.py", "        self._inv2w2 = 0.5 / w**2\n",
+             "        self._inv2w2 = 0.5 / (2 * w)**2\n",
+             "every fuzzy membership twice as wide (the width as the basis uses it: `widths` itself is only "
+             "stored, so doubling that attribute was an equivalent mutant)"),
     Mutation("jacobi_exchange_order", "orchestrator/master.py",
              "    for x in io:\n        _get_outputs(x, recording)\n    for x in io:\n        if x.n_in:\n"
              "            _set_inputs(x, values)",
