@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import ctypes
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
 from plant import native
-from plant.fmu_parameters import FmuParameter, ParameterTable
+from plant.fmu_parameters import ParameterTable, kernel_switch_row
 
 SOURCE = Path(__file__).resolve().parent / "kernel.c"
 STEM = "srcontrollers"
@@ -30,14 +31,14 @@ def library():
     return native.load(STEM, SOURCE)
 
 
-def kernel_switch(what: str) -> ParameterTable:
-    """The `compiled_kernels` parameter of an FMU whose per-call math has a compiled kernel; its
-    start value says whether the FMU carries one (inside an FMU, library() finds it only if the
-    build compiled it)."""
-    return ParameterTable([FmuParameter(
-        "compiled_kernels", "compiled_kernels", None, "1",
+def kernel_switch(what: str, carried: Optional[bool] = None) -> ParameterTable:
+    """The `compiled_kernels` run setting of an FMU whose per-call math has a compiled kernel; its
+    start value says whether the FMU carries one (`carried`; None: whether library() finds it,
+    which inside an FMU it does only if the build compiled it)."""
+    return ParameterTable([kernel_switch_row(
         f"Compute {what} with the compiled kernel this FMU carries (start value true: it carries one for the "
-        "platform it was built on); false: the numpy reference path", library()[0] is not None, kind="boolean")])
+        "platform it was built on); false: the numpy reference path",
+        library()[0] is not None if carried is None else carried)])
 
 
 def _dbl(a):

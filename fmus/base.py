@@ -53,7 +53,7 @@ from fmus.fmu_state import Field, FmuState, StateError, fixed_shape
 from fmus.model_description import UNIT_DEFINITIONS
 from fmus.pythonfmu_compat import (FMI_ENTRY_POINTS, finalize_python_first, fmi_entry, install_entry_points,
                                    reraise_from_entry)
-from plant.fmu_parameters import ParameterTable
+from plant.fmu_parameters import KERNEL_SWITCH, ParameterTable
 
 
 class StepFailure(Exception):
@@ -173,7 +173,7 @@ class SpaceRobotSlave(Fmi2Slave):
         """The compiled kernel library when the FMU's `compiled_kernels` is true and `library()`
         (plant/native.py) finds one for this platform; None, with a warning saying why when it
         was asked for, otherwise (the numpy path)."""
-        if not getattr(self, "compiled_kernels", False):
+        if not getattr(self, KERNEL_SWITCH, False):
             return None
         lib, why = library()
         if lib is None:

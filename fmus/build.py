@@ -39,14 +39,14 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional
 
 from fmus import build_cache
 from fmus.pythonfmu_compat import LAUNCHER_GUARD
+from fmus.registry import BUNDLED_PACKAGES, BY_MODEL, FmuEntry
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = REPO / "build" / "fmus"
-BUNDLED_PACKAGES = ("plant", "controllers")
 _IMPORT_FROM = re.compile(r"^(\s*)from\s+(plant|controllers|fmus)(\.|\s)", re.MULTILINE)
 _IMPORT_PLAIN = re.compile(r"^\s*import\s+(plant|controllers|fmus)\b", re.MULTILINE)
 
@@ -55,23 +55,10 @@ _IMPORT_PLAIN = re.compile(r"^\s*import\s+(plant|controllers|fmus)\b", re.MULTIL
 FMU_SUPPORT = ("base", "fmu_state", "model_description", "pythonfmu_compat")
 
 
-@dataclass(frozen=True)
-class FmuSpec:
-    model_name: str
-    module: str                   # module in fmus/ holding the slave class
-    class_name: str
-    packages: Sequence[str] = BUNDLED_PACKAGES
-    kernels: Sequence[str] = ()   # bundled packages whose compiled kernel this FMU uses
-
-
-FMUS: Dict[str, FmuSpec] = {
-    "SpaceRobotPlant": FmuSpec("SpaceRobotPlant", "plant_fmu", "SpaceRobotPlant", packages=("plant",),
-                               kernels=("plant",)),
-    "Reference": FmuSpec("Reference", "reference_fmu", "Reference"),
-    "SlowController": FmuSpec("SlowController", "slow_controller_fmu", "SlowController", kernels=("controllers",)),
-    "FastController": FmuSpec("FastController", "fast_controller_fmu", "FastController", kernels=("controllers",)),
-    "DeadZoneActuator": FmuSpec("DeadZoneActuator", "dead_zone_fmu", "DeadZoneActuator", kernels=("controllers",)),
-}
+# model name -> its entry in the registry of our FMUs (fmus/registry.py): module, class, the
+# packages it bundles and the kernels it uses.
+FmuSpec = FmuEntry
+FMUS: Dict[str, FmuSpec] = dict(BY_MODEL)
 
 
 def kernel_sources() -> Dict[str, tuple]:
@@ -201,7 +188,7 @@ def input_key(spec: FmuSpec, tools: dict, repo: Path = REPO) -> str:
     import zlib
     from plant import native
     files = [f for name in spec.packages if (repo / name).is_dir() for f in package_files(repo / name)]
-    files += support_files(spec, repo) + [repo / "fmus" / "build.py", repo / "fmus" / "build_cache.py"]
+    files += support_files(spec, repo) + [repo / "fmus" / f for f in ("build.py", "build_cache.py", "registry.py")]
     for package in spec.kernels:                 # the kernels it compiles, with the headers they include
         source = repo / package / "kernel.c"
         files += [source] + [h for h in native.local_includes(source) if h.is_file()]

@@ -49,7 +49,6 @@ class DeadZoneActuator(SpaceRobotSlave):
 
     def _build(self):
         fields = self.parameter_fields()
-        fields.pop("compiled_kernels")
         self.params = DeadZoneParameters.from_fmu_parameters(fields, self.N_Q - 1)
         lib = self.compiled_library(compiled.library)
         self._kernel = None if lib is None else compiled.CompiledDeadZone(self.params, lib).bind(self.u, self.out)

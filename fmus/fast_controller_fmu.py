@@ -64,7 +64,6 @@ class FastController(SpaceRobotSlave):
 
     def _build(self):
         fields = self.parameter_fields()
-        fields.pop("compiled_kernels")
         self.controller = FastControllerModel(FastControllerParameters.from_fmu_parameters(fields, self.MODES))
         lib = self.compiled_library(compiled.library)
         self._kernel = None

@@ -51,7 +51,6 @@ class SlowController(SpaceRobotSlave):
 
     def _build(self):
         fields = self.parameter_fields()
-        fields.pop("compiled_kernels")
         self.params = SlowControllerParameters.from_fmu_parameters(fields, self.MODES)
         self.controller = SlowControllerModel(self.params)
         n = self.controller.n_state

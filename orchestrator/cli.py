@@ -11,13 +11,20 @@ stable steps, report.
 from __future__ import annotations
 
 import argparse
+import importlib
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
 try:
+    import fmpy
     import numpy as np
 
+    from fmus.build import build_all
+
+    from .errors import SystemSpecError
     from .master import ALGORITHMS, CoSimulationError, Interrupted, check_timing, deferred_sigint
     from .provenance import REPO
     from .results import Results
@@ -37,7 +44,6 @@ def cmd_build(args):
 def cmd_plant(args):
     """The plant FMU alone, from the paper's initial state, driven open loop by a smooth joint
     torque pulse (1 N m on each joint for 1 s, raised-cosine edges) that excites the modes."""
-    import fmpy
     check_timing(args.step, args.stop_time)
     fmu_dir, _ = build(Path(args.build_dir), quiet=True)
     out = Path(args.out)
@@ -55,7 +61,7 @@ def cmd_plant(args):
     wall = time.perf_counter() - t0
     res = Results(names, r["time"], np.column_stack([r[n] for n in names]))
     write_atomic(out / "plant.csv", res.to_csv)
-    import matplotlib
+    import matplotlib            # here, not at the top: matplotlib costs ~0.5 s at every command's start
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
@@ -135,7 +141,7 @@ def cmd_compare(args):
             if exc.results is not None:
                 results[variant] = exc.results
             print(f"error: {exc}", file=sys.stderr)
-    from .report import write_report
+    from .report import write_report       # matplotlib (orchestrator/plots.py): not at CLI start
     meta = {"family": args.family, "errors": errors,
             "runs": {k: v.metadata for k, v in results.items()}}
     path = write_report(results, out, meta)
@@ -145,19 +151,18 @@ def cmd_compare(args):
 
 
 def cmd_stable_step(args):
-    from . import stability
+    from . import stability      # plant/ and scipy (~1 s): not at CLI start
     argv = [args.scenario] + sum((["--set", s] for s in args.set), [])
     stability.main(argv)
 
 
 def cmd_ssd(args):
-    from fmus.build import build_all
-    from . import scenarios
+    from . import scenarios      # plant/ and scipy (~1 s): not at CLI start
     fmu_dir = Path(args.build_dir) / "fmus"
     build_all(out_dir=fmu_dir, quiet=True)
     for p in scenarios.write_ssds(fmu_dir):
         print(f"wrote {p}")
-    from .loop import parameters_markdown
+    from .loop import parameters_markdown      # (the same)
     doc = REPO / "docs" / "parameters.md"
     doc.write_text(parameters_markdown())
     print(f"wrote {doc}")
@@ -176,8 +181,6 @@ def main(argv=None):
     analysis, report) is one line and exit status 130 too, never a traceback. Run as the
     command (argv None, main thread), SIGINT is ignored once the work is over: a Ctrl-C while
     the interpreter exits would otherwise kill it (status -2) after complete results."""
-    import signal
-    import threading
     command = argv is None and threading.current_thread() is threading.main_thread()
     _PREPARED.clear()
     try:
@@ -239,7 +242,6 @@ def _main(argv=None):
     p = sub.add_parser("ssd", help="regenerate the shipped SSD files from the FMUs (developers)")
     p.set_defaults(func=cmd_ssd)
 
-    import importlib
     for name in COMMAND_MODULES:
         try:
             module = importlib.import_module(f"orchestrator.{name}")
@@ -250,7 +252,6 @@ def _main(argv=None):
         module.register(sub)
 
     args = parser.parse_args(argv)
-    from .system import SystemSpecError
     try:
         _check_locations(args)
         args.func(args)

@@ -38,7 +38,25 @@ STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pendi
 
 
 def read_fmu(path) -> object:
-    """fmpy's model description of an FMI 2.0 co-simulation FMU, or an error naming the file."""
+    """fmpy's model description of an FMI 2.0 co-simulation FMU.
+
+    Parameters
+    ----------
+    path : str or Path
+        The .fmu file.
+
+    Returns
+    -------
+    fmpy.model_description.ModelDescription
+        Its model description.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    ValueError
+        Not an FMU, or not an FMI 2.0 co-simulation FMU (naming the file).
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such FMU file")
@@ -65,10 +83,24 @@ def double_pointer(array: np.ndarray, offset: int = 0):
 
 
 class Fmu:
-    """One instance of the FMU at `path`. `md`: its model description when already read;
-    `unzip`: an extracted copy shared between instances (then not removed by `free`); `echo`:
-    print warnings and errors to stderr as they come; `keep`: how many messages to keep (None:
-    all)."""
+    """One instance of the FMU at `path` on fmpy's FMU2Slave, the FMU driver of the master, the
+    validation, the tests and the benchmark.
+
+    Parameters
+    ----------
+    path : str or Path
+        The .fmu file.
+    name : str
+        The instance name.
+    md : ModelDescription, optional
+        Its model description when already read (`read_fmu`).
+    unzip : str, optional
+        An extracted copy shared between instances (then not removed by `free`).
+    echo : bool
+        Print warnings and errors to stderr as they come.
+    keep : int, optional
+        How many log messages to keep in `messages` (None: all).
+    """
 
     def __init__(self, path, name: str = "instance", md=None, unzip=None, echo: bool = False,
                  keep: Optional[int] = None):
@@ -146,7 +178,18 @@ class Fmu:
 
     def set_parameters(self, values: Mapping[str, object]):
         """Set variables by name, each with its type's setter (Real, Integer, Boolean,
-        Enumeration: fmpy.simulation.apply_start_values); a KeyError names an unknown one."""
+        Enumeration: fmpy.simulation.apply_start_values).
+
+        Parameters
+        ----------
+        values : mapping
+            {variable: value}, typed already (orchestrator/system.py `check_value`).
+
+        Raises
+        ------
+        KeyError
+            An unknown variable, naming it.
+        """
         unknown = [name for name in values if name not in self.vars]
         if unknown:
             raise KeyError(f"{self.name}: no variable {unknown[0]!r} in {self.path}")
@@ -154,6 +197,8 @@ class Fmu:
             apply_start_values(self.slave, self.md, dict(values))
 
     def initialize(self, parameters: Optional[Mapping[str, object]] = None, start_time: float = 0.0):
+        """Set up the experiment at `start_time`, set `parameters` (`set_parameters`) in
+        initialization mode and leave it."""
         self.enter_initialization(start_time)
         self.set_parameters(parameters or {})
         self.slave.exitInitializationMode()

@@ -15,12 +15,18 @@ the environment it needs (the wheel ships it without the execute bit).
 from __future__ import annotations
 
 import ctypes
+import importlib.util
 import os
 import stat
 import sys
 import sysconfig
+from importlib.metadata import PackageNotFoundError, distribution
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
+
+from fmpy.ssp.ssd import Parameter, ParameterSet
+
+from .system import read_ssp
 
 
 def libpython() -> Optional[Path]:
@@ -45,7 +51,6 @@ def host_environment(preload: bool = True) -> Dict[str, str]:
 
 def tbb_library() -> Optional[Path]:
     """libtbb.so.12 from the installed `tbb` distribution, or None."""
-    from importlib.metadata import PackageNotFoundError, distribution
     try:
         files = distribution("tbb").files or []
     except PackageNotFoundError:
@@ -64,7 +69,7 @@ def import_ecospy():
     if lib is not None:
         ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL)
     try:
-        import ecospy
+        import ecospy        # an optional dependency (the `external` extra), loaded after libtbb
     except OSError as exc:          # the library ecospy's binaries need is not there
         raise ImportError(f"ecospy cannot load its binaries ({exc}); install the external extra "
                           f"(pip install -e '.[external]'), which brings libtbb through the tbb wheel") from None
@@ -74,7 +79,6 @@ def import_ecospy():
 def ecos_command() -> Tuple[List[str], Dict[str, str]]:
     """(argv prefix, environment) of the `ecos` command-line tool from ecospy, made executable,
     with libtbb on LD_LIBRARY_PATH and what our FMUs need (host_environment)."""
-    import importlib.util
     spec = importlib.util.find_spec("ecospy")
     if spec is None or not spec.submodule_search_locations:
         raise ImportError("ecospy is not installed (pip install -e '.[external]')")
@@ -114,8 +118,6 @@ def fmpy_parameter_set(ssp_path):
     accepts: a ParameterSet whose names are `component.variable`, with typed Python values (fmpy
     never reads the components' bindings itself, and applies the strings of an SSD's Booleans
     as True). See docs/hosts.md for what simulate_ssp still does differently."""
-    from fmpy.ssp.ssd import Parameter, ParameterSet
-    from .system import read_ssp
     spec = read_ssp(ssp_path)
     kinds = {bool: "Boolean", int: "Integer", float: "Real"}
     return ParameterSet(name=spec.name, parameters=[

@@ -20,34 +20,36 @@ from typing import Callable, Dict, Mapping, Optional
 
 import numpy as np
 
-from controllers.dead_zone import DeadZoneParameters, actuator_output, dead_zone_table
-from controllers.dsc import SlowController, SlowControllerParameters, slow_table
-from controllers.lqr import FastController, FastControllerParameters, fast_table
-from controllers.reference import Reference, ReferenceParameters, reference_table
+from controllers.dead_zone import DeadZoneParameters, actuator_output
+from controllers.dsc import SlowController, SlowControllerParameters
+from controllers.lqr import FastController, FastControllerParameters
+from controllers.reference import Reference, ReferenceParameters
+from fmus.registry import FMUS, INSTANCES
 from plant import table1
-from plant.fmu_parameters import ParameterError, ParameterTable
+from plant.fmu_parameters import RUN_SETTING, ParameterError, ParameterTable
 from plant.parameters import StateLayout
-from plant.setup import PlantBuild, build_plant, plant_fmu_table
+from plant.setup import PlantBuild, build_plant
+
+from .scenarios import SCENARIOS
+from .system import apply_overrides, with_plant_copies
+
+__all__ = ["MODES", "INSTANCES", "fmu_tables", "model_tables", "Components", "components", "slow_command",
+           "fast_command", "dead_zone_actuator", "chain", "gauss_seidel_step", "parameter_kinds",
+           "scenario_parameters", "parameters_markdown"]
 
 MODES = table1.MODES
 
-# instance name of the shipped systems -> FMU model name
-INSTANCES = {
-    "reference": "Reference",
-    "plant": "SpaceRobotPlant",
-    "slow_controller": "SlowController",
-    "fast_controller": "FastController",
-    "actuator": "DeadZoneActuator",
-}
+
+def fmu_tables(modes=MODES) -> Dict[str, ParameterTable]:
+    """FMU model name -> its parameter table as the registry gives it (fmus/registry.py): the
+    model parameters and the run settings."""
+    return {e.model: e.table(modes) for e in FMUS}
 
 
 def model_tables(modes=MODES) -> Dict[str, ParameterTable]:
-    """FMU model name -> its parameter table (without the FMUs' `compiled_kernels` switch,
+    """FMU model name -> its model parameters (without the run setting `compiled_kernels`,
     which selects a path and changes no number beyond round-off)."""
-    n1 = len(modes) + 1
-    return {"SpaceRobotPlant": ParameterTable([e for e in plant_fmu_table(modes) if e.name != "compiled_kernels"]),
-            "SlowController": slow_table(modes), "FastController": fast_table(modes),
-            "DeadZoneActuator": dead_zone_table(n1 - 1), "Reference": reference_table(n1)}
+    return {model: table.model_rows() for model, table in fmu_tables(modes).items()}
 
 
 @dataclass
@@ -75,10 +77,11 @@ class Components:
 
 
 def _values(tables, parameters, instance):
-    values = dict(parameters.get(instance, {}))
-    values.pop("compiled_kernels", None)
+    table = tables[INSTANCES[instance]]
+    values = {k: v for k, v in parameters.get(instance, {}).items()
+              if k not in table.by_name or table.by_name[k].role != RUN_SETTING}
     try:
-        return tables[INSTANCES[instance]].complete(values)
+        return table.model_rows().complete(values)
     except KeyError as exc:
         raise KeyError(f"{instance}: {exc.args[0]}") from None
 
@@ -91,7 +94,7 @@ def components(parameters: Mapping[str, Mapping[str, object]], compiled: Optiona
     unknown = set(parameters) - set(INSTANCES)
     if unknown:
         raise KeyError(f"unknown instances {sorted(unknown)} (instances: {', '.join(INSTANCES)})")
-    tables = model_tables(modes)
+    tables = fmu_tables(modes)
     get = lambda inst: _values(tables, parameters, inst)
 
     def built(inst, make):
@@ -160,18 +163,15 @@ def gauss_seidel_step(c: Components, y, slow_state, qd, dqd, h, actuator: Option
 
 def parameter_kinds(modes=MODES) -> Dict[str, Dict[str, str]]:
     """instance -> {its FMU's parameter: "real" / "integer" / "boolean"} (from the parameter
-    tables the FMUs register, plus each FMU's `compiled_kernels` switch)."""
-    tables = model_tables(modes)
-    return {inst: {**{e.name: e.kind for e in tables[model]}, "compiled_kernels": "boolean"}
-            for inst, model in INSTANCES.items()}
+    tables the FMUs register, run settings included)."""
+    tables = fmu_tables(modes)
+    return {inst: {e.name: e.kind for e in tables[model]} for inst, model in INSTANCES.items()}
 
 
 def scenario_parameters(name: str, overrides=()) -> Dict[str, Dict[str, object]]:
     """A shipped scenario's FMU parameters (orchestrator/scenarios.py), plant values copied to
     the components that model the plant, then the `instance.variable=value` overrides applied as
     `--set` applies them (orchestrator/system.py)."""
-    from .scenarios import SCENARIOS
-    from .system import apply_overrides, with_plant_copies
     if name not in SCENARIOS:
         raise KeyError(f"unknown scenario {name!r}; shipped: {', '.join(SCENARIOS)}")
     kinds = parameter_kinds()
@@ -187,18 +187,11 @@ def parameters_markdown(modes=MODES) -> str:
              "current). Start values are the defaults: Table 1 where the paper gives the value,",
              "controllers/chosen_values.py where it does not. Value references are not listed: they",
              "depend on registration order; read them from each FMU's modelDescription.xml.", ""]
-    tables = model_tables(modes)
-    from controllers.compiled import kernel_switch
-    for model, table in tables.items():
-        rows = list(table)
-        if model != "Reference":
-            rows += list(kernel_switch("its per-call math"))
-        if model == "SpaceRobotPlant":
-            rows = list(plant_fmu_table(modes))
+    for model, table in fmu_tables(modes).items():
         lines += [f"## {model}", "", "| parameter | type | unit | start | description |", "|---|---|---|---|---|"]
-        for e in rows:
+        for e in table:
             start = e.start if e.kind != "boolean" else str(bool(e.start)).lower()
-            if e.name == "compiled_kernels":
+            if e.role == RUN_SETTING:
                 start = "true if the FMU carries a kernel"
             lines.append(f"| `{e.name}` | {e.kind} | {e.unit} | {start!r} | {e.description} |".replace("'", ""))
         lines.append("")

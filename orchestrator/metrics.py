@@ -15,10 +15,14 @@ from typing import Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from plant.parameters import StateLayout
+from plant.table1 import MODES
+
 __all__ = ["COORDS", "FLEX", "AFTER", "trajectory_metrics"]
 
-COORDS = ("q0", "q1", "q2")                              # the tracked coordinates: base, joint 1, joint 2
-FLEX = ("xi1_1", "xi1_2", "xi2_1", "xi2_2", "chi")       # modal coordinates (Eq. 2) and the base spring
+_LAYOUT = StateLayout(tuple(MODES))   # the plant's coordinates at Table 1's modes (docs/conventions.md)
+COORDS = tuple(_LAYOUT.names()[:_LAYOUT.n_q])    # the tracked coordinates: base, joint 1, joint 2 (q0, q1, q2)
+FLEX = tuple(_LAYOUT.names()[_LAYOUT.n_q:])      # modal coordinates (Eq. 2) and the base spring (xi1_1 .. chi)
 AFTER = 4.0          # s: the paper gives the flexible amplitudes after 4 s (Figs. 9-13)
 _EPS = 1e-9          # s: sample times within this of a window's end belong to it
 

@@ -14,6 +14,7 @@ the same kernels the FMUs carry; the numpy models stay the reference they are te
 """
 from __future__ import annotations
 
+import argparse
 import time
 from dataclasses import dataclass, field
 from typing import Optional
@@ -21,11 +22,13 @@ from typing import Optional
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from controllers import compiled as cc
 from controllers.dead_zone import DeadZoneParameters
 from controllers.dsc import SlowController, SlowControllerParameters
 from controllers.lqr import FastController, FastControllerParameters
 from controllers.reference import Reference, ReferenceParameters
 from plant import table1
+from plant.compiled import plant_kernel
 from plant.parameters import PlantParameters
 from plant.setup import PlantSetup, plant_build
 
@@ -129,8 +132,6 @@ class ClosedLoop:
         """(plant, slow, fast, dead zone) compiled wrappers, or None for the numpy path."""
         if compiled is False:
             return None
-        from controllers import compiled as cc
-        from plant.compiled import plant_kernel
         plant, (lib, why) = plant_kernel(self.model), cc.library()
         if plant is None or lib is None:
             if compiled:
@@ -300,7 +301,6 @@ STUDY_CASES = {
 
 
 def main(argv=None):
-    import argparse
     ap = argparse.ArgumentParser(description="monolithic closed-loop runs of the study (20 s each)")
     ap.add_argument("--cases", nargs="*", default=list(STUDY_CASES), help="names from STUDY_CASES")
     args = ap.parse_args(argv)

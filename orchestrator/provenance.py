@@ -17,8 +17,13 @@ import io
 import platform
 import subprocess
 import zipfile
+from importlib.metadata import version
 from pathlib import Path
 from typing import Callable, Iterable, List, Optional, Sequence
+
+import fmpy
+import numpy as np
+import scipy
 
 from fmus.build_cache import files_digest as _files_digest
 
@@ -33,18 +38,15 @@ CODE_SUFFIXES = (".py", ".c", ".h", ".ssd")
 # record the closed loop, drive the FMUs and write the files (orchestrator/validation/, every
 # module of it), as names under orchestrator.
 _VALIDATION = REPO / "orchestrator" / "validation"
-REFERENCE_MODULES = ("__init__", "master", "fmu", "results", "provenance", "loop", "scenarios", "system", "runs") \
+REFERENCE_MODULES = ("__init__", "errors", "master", "fmu", "results", "provenance", "loop", "scenarios", "system",
+                     "runs") \
     + tuple("validation" + ("" if p.stem == "__init__" else f".{p.stem}") for p in sorted(_VALIDATION.glob("*.py")))
 
 
 def versions() -> dict:
-    import fmpy
-    import numpy as np
-    import scipy
     out = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
            "fmpy": fmpy.__version__}
     try:
-        from importlib.metadata import version
         out["pythonfmu"] = version("pythonfmu")
         out["spacerobot-fmi"] = version("spacerobot-fmi")
     except Exception as exc:      # not installed as a distribution (running from a checkout)

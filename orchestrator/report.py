@@ -30,8 +30,12 @@ from typing import Dict, Optional
 
 import numpy as np
 
+from controllers import chosen_values as cv
+
 from . import plots
+from .loop import INSTANCES, components
 from .metrics import COORDS, FLEX, trajectory_metrics
+from .runs import write_atomic
 
 VARIANTS = ("wAFA", "woAFA")
 FLEX_LABEL = {"xi1_1": "B1 mode 1", "xi1_2": "B1 mode 2", "xi2_1": "B2 mode 1", "xi2_2": "B2 mode 2",
@@ -89,7 +93,6 @@ def _arrangement(meta, variant):
         a = meta["runs"][variant]["parameters"]["actuator"]["arrangement"]
         return ("slow_command", "joint_command")[int(a)]
     except (KeyError, TypeError, ValueError, IndexError):
-        from controllers import chosen_values as cv
         return cv.DEAD_ZONE_ARRANGEMENT
 
 
@@ -102,10 +105,8 @@ def loop_figures(parameters: Optional[Dict[str, Dict[str, object]]] = None) -> d
     W-oscillator omega = sqrt(beta1 |O|^2 / M00) and decay c2 / (2 M00), M00 the nominal base
     inertia M_ss[0, 0] at q_d; and `slope`, d tau_f / d tau_c per channel at rest: how much of
     the slow command the fast controller adds (+) or removes (-) through z_bar (Eq. 14)."""
-    from .loop import components
-    params = {k: {n: v for n, v in d.items() if n != "compiled_kernels"}
-              for k, d in (parameters or {}).items() if k in ("reference", "plant", "slow_controller",
-                                                              "fast_controller", "actuator")}
+    # the shipped systems' instances (fmus/registry.py); components() leaves the run settings out
+    params = {k: dict(d) for k, d in (parameters or {}).items() if k in INSTANCES}
     c = components(params)
     p = c.slow.params
     qd, dqd, _ = c.reference.at(1e9)
@@ -203,7 +204,6 @@ def _explanations(m: Dict[str, dict], meta: dict) -> list:
 def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict] = None) -> Path:
     """Figures, metrics.json and report.md in out_dir (module docstring); returns report.md.
     metrics.json and report.md are written atomically (runs.write_atomic), report.md last."""
-    from .runs import write_atomic
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     meta = dict(meta or {})

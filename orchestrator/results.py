@@ -20,7 +20,19 @@ __all__ = ["Results"]
 
 @dataclass
 class Results:
-    """Recorded trajectories: `time` (n,), `values` (n, m) for the `names`."""
+    """Recorded trajectories, the one results table of the master and the validation.
+
+    Parameters
+    ----------
+    names : list of str
+        The column names (`instance.variable` for a co-simulation).
+    time : ndarray, shape (n,)
+        The sample times, s.
+    values : ndarray, shape (n, m)
+        One column per name.
+    metadata : dict
+        What was run (orchestrator/runs.py `run_scenario` writes it as `<stem>.json`).
+    """
 
     names: List[str]
     time: np.ndarray
@@ -28,15 +40,25 @@ class Results:
     metadata: dict = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self.names:
+            raise KeyError(f"{name!r} was not recorded (recorded: {', '.join(self.names[:8])}"
+                           f"{', ...' if len(self.names) > 8 else ''})")
         return self.values[:, self.names.index(name)]
 
+    def to_dataframe(self):
+        """A pandas DataFrame: one column per name, indexed by `time` (s)."""
+        import pandas as pd
+        return pd.DataFrame(self.values, index=pd.Index(self.time, name="time"), columns=list(self.names))
+
     def to_csv(self, path):
+        """Write the table as CSV (`time` first, %.17g: round-trips the doubles)."""
         header = "time," + ",".join(self.names)
         np.savetxt(path, np.column_stack([self.time, self.values]), delimiter=",", header=header,
                    comments="", fmt="%.17g")
 
     @classmethod
     def from_csv(cls, path) -> "Results":
+        """The table `to_csv` wrote."""
         with open(path) as f:
             names = f.readline().strip().split(",")[1:]
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)

@@ -17,10 +17,18 @@ import time
 from pathlib import Path
 from typing import Callable, Optional, Sequence, Tuple
 
+from fmus import build as fmu_build
+from fmus import build_cache
+
+from . import validation
+from .errors import OutputError
 from .master import CoSimulation, CoSimulationError, Interrupted, check_timing, deferred_sigint
 from .provenance import REFERENCE_MODULES as _REFERENCE_MODULES  # noqa: F401 (tests/test_build_cache.py)
 from .provenance import files_digest, library_versions, reference_sources, versions
 from .results import Results
+
+__all__ = ["BUILD", "OutputError", "RESULT_SUFFIXES", "build", "stability_warning", "check_output", "prepare_output",
+           "write_atomic", "default_decimation", "run_scenario"]
 
 BUILD = Path("build")
 
@@ -34,9 +42,7 @@ def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = 
     `input_key`) and, as its references come from a closed loop of all five, every FMU's inputs,
     the modules that make the references and the code version they record; an SSP's key its SSD
     and the FMUs' keys. `force` rebuilds everything. One line on stderr says what was done."""
-    from fmus import build as fmu_build
-    from fmus import build_cache
-    from . import scenarios, validation
+    from . import scenarios      # here, not at the top: it imports plant/ (scipy, ~1 s), not needed at CLI start
     t0 = time.perf_counter()
     fmu_dir, ssp_dir = Path(build_dir) / "fmus", Path(build_dir) / "ssp"
     tools = fmu_build.toolchain(compile_kernels)
@@ -92,7 +98,7 @@ def stability_warning(name: str, step: float, algorithm: str, overrides: Sequenc
     """A warning line when the linearized sampled loop (orchestrator/stability.py) of the shipped
     scenario `name` is unstable at `step`, else None; one spectral-radius evaluation, plus the
     bisection for the limit only when it is."""
-    from .stability import spectral_radius, stable_step
+    from .stability import spectral_radius, stable_step     # plant/ and scipy: not at CLI start
     rho = spectral_radius(name, step, algorithm, overrides=list(overrides) or None)
     if rho < 1.0:
         return None
@@ -100,11 +106,6 @@ def stability_warning(name: str, step: float, algorithm: str, overrides: Sequenc
     return (f"WARNING: step {step:g} s exceeds the largest stable step {limit:.3g} s of {name} "
             f"({algorithm}; spectral radius {rho:.4g} at {step:g} s): the sampled loop is expected to "
             f"diverge. See `spacerobot stable-step {name}`.")
-
-
-class OutputError(ValueError):
-    """An output location that cannot take the results (refused before any simulation), or a
-    write that failed (disk full, ...): one line naming the path."""
 
 
 RESULT_SUFFIXES = (".csv", ".json")
@@ -196,10 +197,14 @@ def run_scenario(name: str, step=None, stop_time=None, overrides=(), algorithm="
     (CSV, then JSON: a JSON means its CSV is whole; `"status"` complete, failed or interrupted,
     `"error"` the reason). Raises CoSimulationError (with the results up to the failure) when
     the run fails, `Interrupted` on Ctrl-C, OutputError when the files cannot be written."""
-    from . import scenarios
+    from . import scenarios      # plant/ and scipy (~1 s): not at CLI start
     check_timing(step, stop_time)
-    spec = scenarios.load(name, Path(build_dir) / "ssp").override(list(overrides))
-    sc = scenarios.SCENARIOS.get(Path(name).stem) if Path(name).suffix != ".ssp" else None
+    from .system import SystemSpec
+    if isinstance(name, SystemSpec):     # a system made in a script (orchestrator.simulate): no advice
+        spec, sc, name = name.copy().override(list(overrides)), None, name.name
+    else:
+        spec = scenarios.load(name, Path(build_dir) / "ssp").override(list(overrides))
+        sc = scenarios.SCENARIOS.get(Path(name).stem) if Path(name).suffix != ".ssp" else None
     step = step if step is not None else (sc.step if sc else 1e-3)
     stop_time = stop_time if stop_time is not None else spec.stop_time
     if decimation is None:

@@ -14,10 +14,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
+from fmpy import read_model_description
+
+from fmus.registry import INSTANCES as COMPONENTS
 from plant import table1
 
-from .loop import INSTANCES as COMPONENTS
 from .system import Connection, SystemSpec, pack_ssp, read_ssp, with_plant_copies, write_ssd
+
+__all__ = ["SSD_DIR", "Scenario", "SCENARIOS", "PAPER_STEP", "PRACTICAL_STEP", "connections_by_name", "system_spec",
+           "ssd_text", "write_ssds", "build_ssps", "load"]
 
 SSD_DIR = Path(__file__).resolve().parent / "ssd"
 
@@ -83,7 +88,6 @@ def connections_by_name(model_descriptions: Dict[str, object]) -> List[Connectio
 def system_spec(scenario: Scenario, fmu_dir: Path) -> SystemSpec:
     """The scenario's system on the FMUs in fmu_dir, plant values bound to every component that
     models the plant."""
-    from fmpy import read_model_description
     comps = {inst: Path(fmu_dir) / f"{model}.fmu" for inst, model in COMPONENTS.items()}
     for inst, path in comps.items():
         if not path.is_file():
@@ -96,7 +100,6 @@ def system_spec(scenario: Scenario, fmu_dir: Path) -> SystemSpec:
 
 
 def ssd_text(scenario: Scenario, fmu_dir: Path) -> str:
-    from fmpy import read_model_description
     spec = system_spec(scenario, fmu_dir)
     connectors, units = {}, {}
     for inst, path in spec.components.items():

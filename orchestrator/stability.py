@@ -76,6 +76,7 @@ from controllers.dead_zone import DeadZoneParameters, actuator_output
 
 from . import loop as closed_loop
 from .loop import Components
+from .scenarios import SCENARIOS
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 # The master's execution order for the shipped systems (non-feedthrough FMUs first in component
@@ -310,7 +311,6 @@ def fd_check(scenario_name: str, h: float, algorithm: str, overrides: Overrides 
 def analyse(scenario_name: str, overrides: Overrides = None, **kw) -> dict:
     """stable_step for both algorithms, the fastest continuous pole, and rho at the scenario's
     default step."""
-    from .scenarios import SCENARIOS
     comps = pure_components(scenario_name, overrides)
     out = {"scenario": scenario_name, "default_step": SCENARIOS[scenario_name].step}
     for alg in ALGORITHMS:
@@ -340,7 +340,6 @@ def main(argv=None):
     ap.add_argument("--h-min", type=float, default=1e-6)
     ap.add_argument("--h-max", type=float, default=1e-2)
     args = ap.parse_args(argv)
-    from .scenarios import SCENARIOS
     names = args.scenarios or list(SCENARIOS)
     print(f"{'scenario':18s} {'algorithm':13s} {'stable step s':>13s} {'rho below':>11s} {'rho above':>11s} "
           f"{'bracket s':>22s} {'rho(default)':>11s}  fastest pole rad/s (loop; LQR fast subsystem)")

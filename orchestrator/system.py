@@ -20,12 +20,31 @@ that exist for it, or from an explicit override of a controller's own copy.
 from __future__ import annotations
 
 import math
+import os
+import re
+import shutil
+import tempfile
+import weakref
 import zipfile
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Set, Tuple
 from xml.etree import ElementTree
 from xml.sax.saxutils import quoteattr
+
+import fmpy.ssp
+from fmpy import read_model_description
+from fmpy.ssp.ssd import read_ssd
+from lxml import etree
+
+from fmus.build_cache import write_zip
+
+from .errors import SystemSpecError
+
+__all__ = ["SystemSpecError", "Connection", "SystemSpec", "SSD_NS", "PLANT_MODEL", "DEFAULT_STOP_TIME",
+           "INTEGER_RANGE", "KIND_NAMES", "typed_value", "check_value", "parse_assignment", "plant_parameter_names",
+           "with_plant_copies", "apply_overrides", "SSP_MAX_BYTES", "SSP_MAX_BYTES_ENV", "ssp_max_bytes", "read_ssp",
+           "write_ssd", "validate_ssd", "pack_ssp", "ssd_of", "write_ssp"]
 
 SSD_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
           "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -33,10 +52,6 @@ SSD_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
 _NS_ATTRS = " ".join(f'xmlns:{k}="{v}"' for k, v in SSD_NS.items())
 PLANT_MODEL = "SpaceRobotPlant"
 DEFAULT_STOP_TIME = 20.0     # the paper's horizon, for an SSP without a DefaultExperiment stop time
-
-
-class SystemSpecError(ValueError):
-    """An inconsistent system description or override: the message names the culprit."""
 
 
 @dataclass(frozen=True)
@@ -84,8 +99,26 @@ def typed_value(value, kind: str):
     ("Real"/"real", "Integer", "Enumeration", "Boolean") takes it: Real -> a finite float (not
     true/false); Integer -> an int that the value equals exactly (1, 1.0, "4", "1e3"; not 1.5,
     not true) within the 32-bit range; Boolean -> true/false/1/0 (text any case, a bool, the
-    ints 0 and 1; not 0.5, not "yes"). A SystemSpecError saying why otherwise (the caller names
-    the parameter)."""
+    ints 0 and 1; not 0.5, not "yes").
+
+    Parameters
+    ----------
+    value : str, bool, int or float
+        The value as given (command-line text or a TOML value).
+    kind : str
+        The FMU variable's type: "Real"/"real", "Integer"/"integer", "Enumeration",
+        "Boolean"/"boolean".
+
+    Returns
+    -------
+    float, int or bool
+        The value as the FMU takes it.
+
+    Raises
+    ------
+    SystemSpecError
+        A value the type does not take, saying why (the caller names the parameter).
+    """
     k, shown = _kind(kind), _shown(value)
     if k not in KIND_NAMES:
         raise SystemSpecError(f"a {kind} parameter cannot be set")
@@ -133,8 +166,28 @@ def typed_value(value, kind: str):
 
 
 def check_value(instance: str, variable: str, value, kind: str):
-    """`typed_value`, its error naming the parameter: 'reference.profile is an Integer: 0.7 is
-    not an integer'."""
+    """`typed_value`, its error naming the parameter: the one typed check of every override
+    (`--set`, an SSP's bindings, `spacerobot validate --set`, a sweep's values, Session.set).
+
+    Parameters
+    ----------
+    instance, variable : str
+        Where the value goes (for the message).
+    value : str, bool, int or float
+        The value as given.
+    kind : str
+        The FMU variable's type (`typed_value`).
+
+    Returns
+    -------
+    float, int or bool
+        The typed value.
+
+    Raises
+    ------
+    SystemSpecError
+        'reference.profile is an Integer: 0.7 is not an integer'.
+    """
     try:
         return typed_value(value, kind)
     except SystemSpecError as exc:
@@ -144,8 +197,24 @@ def check_value(instance: str, variable: str, value, kind: str):
 
 # ------------------------------------------------------------------------------ overrides
 def parse_assignment(text: str) -> Tuple[str, str, str]:
-    """'instance.variable=value' -> (instance, variable, value text), or a SystemSpecError
-    naming it; the value is checked against the variable's type by `apply_overrides`."""
+    """Split an override.
+
+    Parameters
+    ----------
+    text : str
+        'instance.variable=value'.
+
+    Returns
+    -------
+    tuple of str
+        (instance, variable, value text); the value is checked against the variable's type by
+        `apply_overrides`.
+
+    Raises
+    ------
+    SystemSpecError
+        Text of another shape, naming it.
+    """
     if "=" not in text or "." not in text.split("=", 1)[0]:
         raise SystemSpecError(f"override {text!r}: expected instance.variable=value")
     key, value = text.split("=", 1)
@@ -158,7 +227,7 @@ def parse_assignment(text: str) -> Tuple[str, str, str]:
 def plant_parameter_names(modes=None) -> Set[str]:
     """The plant's physical parameters (plant/parameters.py `plant_table`): the names a
     controller that models the plant shares with it."""
-    from plant import table1
+    from plant import table1      # plant/ imports scipy (~1 s): not at every command's start
     from plant.parameters import plant_table
     return set(plant_table(table1.MODES if modes is None else modes).names)
 
@@ -184,11 +253,32 @@ def apply_overrides(parameters: Mapping[str, Mapping[str, object]], assignments:
                     kinds: Mapping[str, Mapping[str, str]], plant: Optional[str]) -> Dict[str, Dict[str, object]]:
     """`parameters` with the `instance.variable=value` assignments applied in order, each value
     typed by `check_value` against `kinds[instance][variable]` (the FMU variable's type: what is
-    stored is what the FMU gets); an unknown instance or variable, or a value of the wrong type,
-    is a SystemSpecError naming it; a plant physical parameter set on `plant` is set on every
-    component that models the plant too (module docstring). An assignment is text, or an
-    (instance, variable, value) triple whose value is typed already (a sweep's: `check_value`
-    returns it as it is)."""
+    stored is what the FMU gets); a plant physical parameter set on `plant` is set on every
+    component that models the plant too (module docstring).
+
+    Parameters
+    ----------
+    parameters : mapping
+        {instance: {variable: value}}, not changed.
+    assignments : sequence
+        'instance.variable=value' texts, or (instance, variable, value) triples whose value is
+        typed already (a sweep's: `check_value` returns it as it is).
+    kinds : mapping
+        {instance: {variable: FMU type}}: the parameters that can be set.
+    plant : str, optional
+        The plant's instance (None: no plant values copied).
+
+    Returns
+    -------
+    dict
+        The new {instance: {variable: value}}.
+
+    Raises
+    ------
+    SystemSpecError
+        A malformed assignment, an unknown instance or variable, or a value of the wrong type,
+        naming it.
+    """
     out = {k: dict(v) for k, v in parameters.items()}
     shared = plant_parameter_names()
     for text in assignments:
@@ -225,7 +315,6 @@ class SystemSpec:
     def parameter_kinds(self) -> Dict[str, Dict[str, str]]:
         """instance -> {parameter: "real" / "integer" / "boolean"} of its FMU (from the model
         descriptions; an Enumeration is an integer)."""
-        from fmpy import read_model_description
         out = {}
         for inst, path in self.components.items():
             try:
@@ -237,14 +326,29 @@ class SystemSpec:
 
     def plant_instance(self) -> Optional[str]:
         """The component whose FMU is the SpaceRobotPlant (None if there is none or several)."""
-        from fmpy import read_model_description
         found = [inst for inst, path in self.components.items()
                  if Path(path).is_file() and read_model_description(str(path)).modelName == PLANT_MODEL]
         return found[0] if len(found) == 1 else None
 
     def override(self, assignments: Sequence[str]) -> "SystemSpec":
         """Apply `instance.variable=value` overrides in order, each checked against the type of
-        the FMU's parameter (`check_value`); `plant.X` sets every component's copy of the plant's X."""
+        the FMU's parameter (`check_value`); `plant.X` sets every component's copy of the plant's X.
+
+        Parameters
+        ----------
+        assignments : sequence
+            As `apply_overrides` takes them.
+
+        Returns
+        -------
+        SystemSpec
+            This spec, changed.
+
+        Raises
+        ------
+        SystemSpecError
+            As `apply_overrides` raises it.
+        """
         if assignments:
             self.parameters = apply_overrides(self.parameters, assignments, self.parameter_kinds(),
                                               self.plant_instance())
@@ -277,6 +381,152 @@ class SystemSpec:
                 raise SystemSpecError(f"connection {c}: input {c.dst}.{c.dst_var} is connected twice")
             seen.add((c.dst, c.dst_var))
 
+    # -------------------------------------------------------------- changing a system (scripts)
+    def copy(self) -> "SystemSpec":
+        """A copy that can be changed without changing this one (the FMU files are shared)."""
+        import dataclasses
+        return dataclasses.replace(self, components=dict(self.components), connections=list(self.connections),
+                                   parameters={k: dict(v) for k, v in self.parameters.items()})
+
+    def replace(self, instance: str, fmu, parameters: Optional[Mapping[str, object]] = None) -> "SystemSpec":
+        """A copy with `instance`'s FMU replaced by the file `fmu`, the wiring kept.
+
+        Parameters
+        ----------
+        instance : str
+            The component to replace ("actuator", "slow_controller", ...).
+        fmu : str or Path
+            An FMI 2.0 co-simulation FMU.
+        parameters : mapping, optional
+            The instance's parameter bindings in the new system (default: its current ones).
+
+        Returns
+        -------
+        SystemSpec
+            The changed copy (this spec is unchanged).
+
+        Raises
+        ------
+        SystemSpecError
+            An unknown instance; not an FMU; a connection of the instance whose variable the
+            new FMU lacks or has with another causality or unit (the one connection check,
+            `check`); a binding that is no parameter of the new FMU or does not fit its type.
+
+        Examples
+        --------
+        >>> mine = orchestrator.load_system("practical_wAFA").replace("actuator", "my/DeadZoneActuator.fmu")
+        """
+        from types import SimpleNamespace
+        from .fmu import read_fmu
+        if instance not in self.components:
+            raise SystemSpecError(f"replace({instance!r}): no instance {instance!r} "
+                                  f"(instances: {', '.join(self.components)})")
+        try:
+            md = read_fmu(fmu)
+        except (OSError, ValueError) as exc:
+            raise SystemSpecError(f"replace({instance!r}): {exc}") from None
+        out = self.copy()
+        out.components[instance] = Path(fmu)
+        variables = {v.name: v for v in md.modelVariables}
+        kept = dict(self.parameters.get(instance, {}) if parameters is None else parameters)
+        for var, value in kept.items():
+            v = variables.get(var)
+            if v is None or v.causality != "parameter":
+                why = "has no parameter" if v is None else f"has {var!r} as {v.causality}, not as a parameter"
+                raise SystemSpecError(f"replace({instance!r}): {fmu} {why} {var!r}, which the system binds "
+                                      f"(to {value!r}); pass parameters={{...}} with the bindings it should get")
+            kept[var] = check_value(instance, var, value, v.type)
+        out.parameters[instance] = kept
+        if not kept:
+            out.parameters.pop(instance)
+        ends = {instance: SimpleNamespace(vars=variables, path=str(fmu))}
+        for c in self.connections:       # the one connection check, on the instances it touches
+            if instance in (c.src, c.dst):
+                for other in {c.src, c.dst} - {instance}:
+                    if other not in ends:
+                        omd = read_fmu(self.components[other])
+                        ends[other] = SimpleNamespace(vars={v.name: v for v in omd.modelVariables},
+                                                      path=str(self.components[other]))
+        probe = SystemSpec(self.name, {}, [c for c in self.connections if instance in (c.src, c.dst)])
+        try:
+            probe.check(ends)
+        except SystemSpecError as exc:
+            raise SystemSpecError(f"replace({instance!r}, {str(fmu)!r}): {exc}") from None
+        return out
+
+    def disconnect(self, *inputs: str) -> "SystemSpec":
+        """A copy without the connections that drive the inputs `instance.variable`, which a
+        script then sets between intervals (Session.set).
+
+        Parameters
+        ----------
+        *inputs : str
+            "instance.variable" of inputs.
+
+        Returns
+        -------
+        SystemSpec
+            The changed copy.
+
+        Raises
+        ------
+        SystemSpecError
+            An input that no connection drives.
+
+        Examples
+        --------
+        >>> spec = orchestrator.load_system("practical_wAFA").disconnect("slow_controller.qd1")
+        """
+        out = self.copy()
+        for name in inputs:
+            inst, _, var = str(name).partition(".")
+            driving = [c for c in out.connections if (c.dst, c.dst_var) == (inst, var)]
+            if not driving:
+                raise SystemSpecError(f"disconnect({name!r}): no connection drives {name} "
+                                      f"(connections end at: {', '.join(sorted({c.dst for c in out.connections}))})")
+            out.connections = [c for c in out.connections if c not in driving]
+        return out
+
+    def with_settings(self, stop_time: Optional[float] = None, description: Optional[str] = None) -> "SystemSpec":
+        """A copy with another DefaultExperiment stop time or description.
+
+        Parameters
+        ----------
+        stop_time : float, optional
+            s, finite and > 0.
+        description : str, optional
+
+        Returns
+        -------
+        SystemSpec
+            The changed copy.
+
+        Raises
+        ------
+        SystemSpecError
+            A stop time that is not a finite number > 0.
+
+        Examples
+        --------
+        >>> spec = orchestrator.load_system("practical_wAFA").with_settings(stop_time=5.0)
+        """
+        out = self.copy()
+        if stop_time is not None:
+            try:
+                ok = math.isfinite(float(stop_time)) and float(stop_time) > 0
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise SystemSpecError(f"stop_time={stop_time!r}: must be a finite number > 0 (s)")
+            out.stop_time = float(stop_time)
+        if description is not None:
+            out.description = str(description)
+        return out
+
+    def to_ssp(self, path) -> Path:
+        """Write this system as an SSP 1.0 file with its FMUs (`write_ssp`)."""
+        return write_ssp(self, path)
+
 
 # ------------------------------------------------------------------------------ SSP files
 def _stop_time(root: ElementTree.Element) -> float:
@@ -306,9 +556,6 @@ class _Unpacked:
     collected (dataclasses.replace keeps the reference) or at interpreter exit."""
 
     def __init__(self):
-        import shutil
-        import tempfile
-        import weakref
         self.folder = Path(tempfile.mkdtemp(prefix="spacerobot-ssp-"))
         self._finalizer = weakref.finalize(self, shutil.rmtree, str(self.folder), True)
 
@@ -319,7 +566,6 @@ class _Unpacked:
 def ssp_max_bytes(max_bytes: Optional[int] = None) -> int:
     """The limit on an SSP's unpacked members: `max_bytes`, else $SPACEROBOT_SSP_MAX_BYTES,
     else SSP_MAX_BYTES."""
-    import os
     if max_bytes is not None:
         return int(max_bytes)
     text = os.environ.get(SSP_MAX_BYTES_ENV)
@@ -337,7 +583,6 @@ def ssp_max_bytes(max_bytes: Optional[int] = None) -> int:
 def _archive_member(source: str, names: Set[str], comp: str, path: Path) -> str:
     """`source` of a component, which must name a member of the archive by a plain relative
     path (no absolute path, drive, URI scheme, '..' or '.'), else a SystemSpecError."""
-    from pathlib import PurePosixPath
     parts = PurePosixPath(source).parts if source else ()
     if (not parts or source.startswith("/") or "\\" in source or ":" in source
             or any(p in ("", ".", "..") for p in parts)):
@@ -354,9 +599,28 @@ def read_ssp(path, fmu_dir: Optional[Path] = None, max_bytes: Optional[int] = No
     (`_Unpacked`), or taken by name from `fmu_dir`), connections, parameter bindings (each
     value checked against its FMU parameter's type, `check_value`; plant values copied to the
     components that model the plant and bind none themselves) and the DefaultExperiment's stop
-    time. A component source outside the archive is refused, and so is an archive whose members
-    unpack to more than `ssp_max_bytes(max_bytes)`."""
-    from fmpy.ssp.ssd import read_ssd
+    time.
+
+    Parameters
+    ----------
+    path : str or Path
+        The .ssp file.
+    fmu_dir : Path, optional
+        Take the FMUs by name from this folder instead of the archive.
+    max_bytes : int, optional
+        The most the archive may unpack to (`ssp_max_bytes`).
+
+    Returns
+    -------
+    SystemSpec
+        The system.
+
+    Raises
+    ------
+    SystemSpecError
+        A missing or malformed file, a component source outside the archive, an archive
+        unpacking to more than `ssp_max_bytes(max_bytes)`, a binding of the wrong type (named).
+    """
 
     path = Path(path)
     if not path.is_file():
@@ -447,7 +711,7 @@ def write_ssd(spec: SystemSpec, connectors: Dict[str, List[tuple]], units: Dict[
                      f'source={quoteattr("resources/" + Path(fmu).name)}>')
         lines.append("        <ssd:Connectors>")
         for cname, kind, unit in connectors[name]:
-            lines.append(f'          <ssd:Connector name={quoteattr(cname)} kind="{kind}"><ssc:Real unit={quoteattr(unit)}/></ssd:Connector>')
+            lines.append(f'          <ssd:Connector name={quoteattr(cname)} kind="{kind}"><ssc:Real{"" if unit is None else " unit=" + quoteattr(unit)}/></ssd:Connector>')
         lines.append("        </ssd:Connectors>")
         params = spec.parameters.get(name, {})
         if params:
@@ -473,7 +737,7 @@ def write_ssd(spec: SystemSpec, connectors: Dict[str, List[tuple]], units: Dict[
         lines.append(f'      <ssd:Connection startElement={quoteattr(c.src)} startConnector={quoteattr(c.src_var)} '
                      f'endElement={quoteattr(c.dst)} endConnector={quoteattr(c.dst_var)}/>')
     lines += ["    </ssd:Connections>", "  </ssd:System>", "  <ssd:Units>"]
-    used = sorted({unit for rows in connectors.values() for _, _, unit in rows})
+    used = sorted({unit for rows in connectors.values() for _, _, unit in rows if unit is not None})
     for unit in used:
         if unit not in units:
             raise SystemSpecError(f"unit {unit!r} of a connector has no definition")
@@ -489,8 +753,6 @@ def validate_ssd(text: str) -> List[str]:
     """Problems of an SSD against SSP 1.0 (empty: valid): the SSD schema fmpy ships, each inline
     ParameterSet against the SSV schema (the SSD schema checks their content only laxly), and
     the rule no schema can express: every `unit` names an ssd:Units unit."""
-    from lxml import etree
-    import fmpy.ssp
     schema_dir = Path(fmpy.ssp.__file__).parent / "schema"
     root = etree.fromstring(text.encode() if isinstance(text, str) else text)
     problems = []
@@ -511,9 +773,27 @@ def validate_ssd(text: str) -> List[str]:
 
 def pack_ssp(ssd_file: Path, fmu_dir: Path, out: Path) -> Path:
     """Zip an SSD with the FMUs it references into an .ssp, reproducibly (fixed member order,
-    timestamps and permissions: fmus/build_cache.py)."""
-    import re
-    from fmus.build_cache import write_zip
+    timestamps and permissions: fmus/build_cache.py).
+
+    Parameters
+    ----------
+    ssd_file : Path
+        The SSD.
+    fmu_dir : Path
+        The folder holding the FMUs its components name (`resources/<name>.fmu`).
+    out : Path
+        The .ssp to write.
+
+    Returns
+    -------
+    Path
+        The .ssp written.
+
+    Raises
+    ------
+    SystemSpecError
+        An FMU the SSD names that is not in `fmu_dir`.
+    """
     text = Path(ssd_file).read_text()
     out.parent.mkdir(parents=True, exist_ok=True)
     members = [("SystemStructure.ssd", text.encode(), zipfile.ZIP_DEFLATED)]
@@ -523,3 +803,45 @@ def pack_ssp(ssd_file: Path, fmu_dir: Path, out: Path) -> Path:
             raise SystemSpecError(f"{ssd_file}: {fmu} not built")
         members.append((source, fmu.read_bytes(), zipfile.ZIP_DEFLATED))
     return write_zip(out, members)
+
+
+def ssd_of(spec: SystemSpec) -> str:
+    """The SSD text of `spec`: its connectors (every input and output) and units read from its
+    FMUs' model descriptions, then `write_ssd` (for a shipped scenario read from its .ssp this
+    is the shipped SSD, byte for byte: tests/test_api.py)."""
+    from fmpy import read_model_description
+    connectors, units = {}, {}
+    for inst, path in spec.components.items():
+        try:
+            md = read_model_description(str(path))
+        except Exception as exc:
+            raise SystemSpecError(f"component {inst}: {path} is not a readable FMU ({exc})") from None
+        connectors[inst] = [(v.name, v.causality, v.unit) for v in md.modelVariables
+                            if v.causality in ("input", "output")]
+        for u in md.unitDefinitions:
+            b = u.baseUnit
+            units[u.name] = {k: getattr(b, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+                             if b is not None and getattr(b, k)}
+    return write_ssd(spec, connectors, units)
+
+
+def write_ssp(spec: SystemSpec, path) -> Path:
+    """`spec` as an SSP 1.0 file at `path`: its SSD (`ssd_of`) and each component's FMU under
+    resources/ (by file name: two different files of one name are refused), zipped
+    reproducibly; the path. Any host that reads SSP 1.0 runs it (libcosim, Ecos, our master)."""
+    from fmus.build_cache import write_zip
+    by_name: Dict[str, Path] = {}
+    for inst, fmu in spec.components.items():
+        fmu = Path(fmu)
+        if not fmu.is_file():
+            raise SystemSpecError(f"component {inst}: FMU file {fmu} not found")
+        other = by_name.setdefault(fmu.name, fmu)
+        if other.resolve() != fmu.resolve() and other.read_bytes() != fmu.read_bytes():
+            raise SystemSpecError(f"component {inst}: {fmu} and {other} are different FMUs of one file name "
+                                  f"{fmu.name!r}: rename one (an SSP holds resources/{fmu.name} once)")
+    text = ssd_of(spec)
+    members = [("SystemStructure.ssd", text.encode(), zipfile.ZIP_DEFLATED)]
+    members += [(f"resources/{name}", fmu.read_bytes(), zipfile.ZIP_DEFLATED) for name, fmu in sorted(by_name.items())]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_zip(path, members)

@@ -20,6 +20,9 @@ import math
 from dataclasses import dataclass
 from typing import Dict, Iterable, Iterator, List, Mapping, Optional, Sequence, Tuple
 
+__all__ = ["MODEL", "RUN_SETTING", "KERNEL_SWITCH", "ParameterError", "FmuParameter", "ParameterTable",
+           "kernel_switch_row", "real", "check_finite", "positive", "per_entry"]
+
 _MISSING = object()
 
 
@@ -48,8 +51,20 @@ class ParameterError(ValueError):
         return err
 
 
+# The role of a row. A model parameter sets a field of the model; a run setting selects how the
+# FMU computes (the compiled kernel or the numpy path: `compiled_kernels`) and sets no field.
+MODEL = "model"
+RUN_SETTING = "run setting"
+KERNEL_SWITCH = "compiled_kernels"     # the one run setting: true computes with the compiled kernel
+
+
 @dataclass(frozen=True)
 class FmuParameter:
+    """One FMU parameter: the FMU variable `name`, the model `field` (dotted for a nested model)
+    and `index` it sets, its `unit`, `description`, `default`, `kind` ("real", "integer",
+    "boolean"), the values of a choice (`choices`, indexed by the integer code) and its `role`
+    (MODEL, or RUN_SETTING for a row that sets no model field)."""
+
     name: str                          # the FMU variable
     field: str                         # the model field (dotted for a nested model)
     index: Optional[int]               # the element of a tuple field, or None
@@ -58,6 +73,7 @@ class FmuParameter:
     default: object                    # the model's default (a choice: the field value, not the code)
     kind: str = "real"                 # "real", "integer" or "boolean"
     choices: Optional[Tuple[str, ...]] = None   # integer code -> field value
+    role: str = MODEL                  # MODEL or RUN_SETTING
 
     @property
     def start(self):
@@ -68,7 +84,18 @@ class FmuParameter:
 
 
 class ParameterTable:
-    """An ordered table of FmuParameter entries (see the module docstring)."""
+    """An ordered table of FmuParameter entries (see the module docstring).
+
+    Parameters
+    ----------
+    entries : iterable of FmuParameter
+        The rows, in registration order.
+
+    Raises
+    ------
+    ValueError
+        An FMU name that appears twice.
+    """
 
     def __init__(self, entries: Iterable[FmuParameter]):
         self.entries: List[FmuParameter] = list(entries)
@@ -87,14 +114,40 @@ class ParameterTable:
 
     @property
     def names(self) -> List[str]:
+        """The FMU names, in table order."""
         return [e.name for e in self.entries]
+
+    def model_rows(self) -> "ParameterTable":
+        """The rows that set model fields (the run settings left out)."""
+        return ParameterTable(e for e in self.entries if e.role == MODEL)
+
+    @property
+    def run_settings(self) -> List[str]:
+        """The names of the run settings (rows that set no model field)."""
+        return [e.name for e in self.entries if e.role == RUN_SETTING]
 
     def defaults(self) -> Dict[str, object]:
         """{FMU name: start value}."""
         return {e.name: e.start for e in self.entries}
 
     def complete(self, values: Mapping[str, object]) -> Dict[str, object]:
-        """The defaults updated by `values`; an unknown name is a KeyError naming it."""
+        """The defaults updated by `values`.
+
+        Parameters
+        ----------
+        values : mapping
+            {FMU name: value}.
+
+        Returns
+        -------
+        dict
+            {FMU name: value} for every row.
+
+        Raises
+        ------
+        KeyError
+            An unknown name, naming it and the table's names.
+        """
         unknown = [k for k in values if k not in self.by_name]
         if unknown:
             raise KeyError(f"no such parameter {unknown[0]!r} (parameters: {', '.join(self.names)})")
@@ -104,11 +157,31 @@ class ParameterTable:
 
     def fields(self, values: Mapping[str, object]) -> Dict[str, object]:
         """The model's keyword arguments from FMU values (missing ones at their defaults):
-        tuple fields assembled by index, choices decoded, dotted fields nested into dicts.
-        A choice code out of range is a ParameterError naming the FMU parameter."""
+        tuple fields assembled by index, choices decoded, dotted fields nested into dicts; the
+        run settings set no field and are left out.
+
+        Parameters
+        ----------
+        values : mapping
+            {FMU name: value}; a name missing takes its default.
+
+        Returns
+        -------
+        dict
+            {field: value}, a nested model's fields as a dict under its name.
+
+        Raises
+        ------
+        KeyError
+            An unknown FMU name (named).
+        ParameterError
+            A choice code out of range (naming the FMU parameter).
+        """
         values = self.complete(values)
         flat: Dict[str, object] = {}
         for e in self.entries:
+            if e.role != MODEL:
+                continue
             v = values[e.name]
             if e.choices is not None:
                 code = v
@@ -136,8 +209,20 @@ class ParameterTable:
         return out
 
     def fmu_message(self, error: Exception) -> str:
-        """The error in the FMU's terms: a ParameterError's field and index replaced by the FMU
-        parameter they belong to (when the table has one)."""
+        """The error in the FMU's terms.
+
+        Parameters
+        ----------
+        error : Exception
+            Typically a model's ParameterError.
+
+        Returns
+        -------
+        str
+            Its message, a ParameterError's field and index replaced by the FMU parameter they
+            belong to when the table has one ("lengths[0]=-1.0: must be > 0" -> "l1=-1.0: must
+            be > 0").
+        """
         if isinstance(error, ParameterError):
             e = self._by_field.get((error.field, error.index))
             if e is None and error.index is None:      # a tuple field set from one scalar
@@ -148,12 +233,44 @@ class ParameterTable:
         return str(error)
 
 
+def kernel_switch_row(description: str, carried: bool) -> FmuParameter:
+    """The run setting `compiled_kernels` (KERNEL_SWITCH) of an FMU with a compiled kernel.
+
+    Parameters
+    ----------
+    description : str
+        What the kernel computes, in the FMU's words.
+    carried : bool
+        The start value: whether the FMU carries a kernel for this platform.
+
+    Returns
+    -------
+    FmuParameter
+        A boolean row with role RUN_SETTING.
+    """
+    return FmuParameter(KERNEL_SWITCH, KERNEL_SWITCH, None, "1", description, carried, kind="boolean",
+                        role=RUN_SETTING)
+
+
 def real(name, field, index, unit, description, default) -> FmuParameter:
     return FmuParameter(name, field, index, unit, description, default)
 
 
 def check_finite(name: str, value) -> None:
-    """ParameterError unless every number of `value` (a number or a tuple) is finite."""
+    """Refuse a value that is not finite.
+
+    Parameters
+    ----------
+    name : str
+        The model field (for the error).
+    value : float or tuple of float
+        The value.
+
+    Raises
+    ------
+    ParameterError
+        A number of `value` that is not finite (its index for a tuple).
+    """
     for i, v in enumerate(value if isinstance(value, tuple) else (value,)):
         if not math.isfinite(v):
             raise ParameterError(name, value if not isinstance(value, tuple) else v, "must be finite",
@@ -161,7 +278,27 @@ def check_finite(name: str, value) -> None:
 
 
 def positive(name: str, value, index: Optional[int] = None) -> float:
-    """float(value), or a ParameterError unless it is a finite number > 0."""
+    """The value as a finite number > 0.
+
+    Parameters
+    ----------
+    name : str
+        The model field (for the error).
+    value : object
+        The value.
+    index : int, optional
+        Its element of a tuple field.
+
+    Returns
+    -------
+    float
+        float(value).
+
+    Raises
+    ------
+    ParameterError
+        Not a number, not finite or not > 0.
+    """
     try:
         v = float(value)
     except (TypeError, ValueError):

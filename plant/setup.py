@@ -14,7 +14,7 @@ from typing import Mapping, Tuple
 import numpy as np
 
 from . import table1
-from .fmu_parameters import FmuParameter, ParameterError, ParameterTable, check_finite
+from .fmu_parameters import FmuParameter, ParameterError, ParameterTable, check_finite, kernel_switch_row
 from .integrator import FREQUENCY_MARGIN, SUBSTEP_FRACTION, PlantIntegrator
 from .model import SpaceRobotModel
 from .parameters import PlantParameters, StateLayout, plant_table
@@ -83,10 +83,9 @@ def plant_fmu_table(modes, compiled_default: bool = True) -> ParameterTable:
     for k, name in enumerate(names):
         rows.append(FmuParameter(f"d{name}_start", "setup.v0", k, "rad/s" if k < lay.n_q else "m/s",
                                  f"Initial value of d{name}/dt", 0.0))
-    rows.append(FmuParameter("compiled_kernels", "compiled_kernels", None, "1",
-                             "Integrate with the compiled kernel this FMU carries (start value true: it carries one "
-                             "for the platform it was built on); false: the numpy reference path",
-                             compiled_default, kind="boolean"))
+    rows.append(kernel_switch_row("Integrate with the compiled kernel this FMU carries (start value true: it carries "
+                                  "one for the platform it was built on); false: the numpy reference path",
+                                  compiled_default))
     return plant_table(modes, prefix="plant.") + ParameterTable(rows)
 
 

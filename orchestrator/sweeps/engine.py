@@ -29,6 +29,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 from distributed.protocol.core import loads
 from distributed.protocol.utils import unpack_frames
 
+from ..errors import SweepEngineError
 from . import evaluation
 from .evaluation import empty_row, one_line
 
@@ -41,10 +42,6 @@ ALLOWED_FAILURES = 1
 # bytes. A first message declaring more is not Dask (Dask itself would allocate whatever a
 # garbage length says: 3 EiB for an HTTP server's reply).
 HANDSHAKE_MAX_BYTES = 1 << 16
-
-
-class SweepEngineError(RuntimeError):
-    """The cluster cannot be used (an unreachable scheduler)."""
 
 
 def default_workers() -> int:

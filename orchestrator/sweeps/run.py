@@ -15,6 +15,7 @@ from typing import Dict, List, Optional
 import pandas as pd
 from dask.base import tokenize
 
+from ..errors import SweepInterrupted
 from ..runs import build
 from . import engine
 from .evaluation import empty_row, metric_columns
@@ -47,15 +48,6 @@ class SweepOutcome:
     @property
     def done(self) -> int:
         return int(self.table["status"].isin(("ok", "failed")).sum())
-
-
-class SweepInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a sweep, after the finished points were saved and the tables written."""
-
-    def __init__(self, outcome: SweepOutcome):
-        super().__init__(f"interrupted: {outcome.done} of {outcome.total} points done, saved in {outcome.out_dir}; "
-                         f"run the same command again to finish")
-        self.outcome = outcome
 
 
 class Progress:

@@ -14,7 +14,7 @@ from typing import Callable, Dict, List, Mapping, Optional, Tuple
 import numpy as np
 
 from ..master import ALGORITHMS
-from ..system import SystemSpecError
+from ..errors import SweepSpecError, SystemSpecError
 
 __all__ = ["SweepSpecError", "KindRule", "KINDS", "SETTINGS", "Distribution", "SweepSpec", "Point", "design", "spec_path",
            "STUDIES_DIR", "APPROXIMATOR_KEY"]
@@ -22,10 +22,6 @@ __all__ = ["SweepSpecError", "KindRule", "KINDS", "SETTINGS", "Distribution", "S
 STUDIES_DIR = Path(__file__).resolve().parent.parent / "studies"
 APPROXIMATOR_KEY = "slow_controller.use_approximator"
 DEFAULT_OUTPUT_INTERVAL = 1e-3      # s, the monolithic kind's output sampling (the 2nd modes' peaks)
-
-
-class SweepSpecError(SystemSpecError):
-    """A bad sweep spec: the message names the file, the key and the value."""
 
 
 @dataclass(frozen=True)

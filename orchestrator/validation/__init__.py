@@ -52,7 +52,7 @@ from .attach import attach, attach_references
 from .check import OutputCheck, Report, check, compare_outputs, parse_parameters, reference_gaps, substeps_for, validate
 from .cli import register
 from .formatter import report_lines
-from .interface import BUILD_DEPENDENT_STARTS, compare_interface, interface
+from .interface import compare_interface, interface
 from .references import FOLDER, Reference, load_reference, make_reference, readme
 from .run import Run, RunFailed, run_fmu
 from .signals import (CLOSED_LOOP_SCENARIO, CLOSED_LOOP_STEPS, MODELS, PLANT_PULSES, PLANT_STEPS, STEP,
@@ -61,7 +61,7 @@ from .tolerances import PLANT_OTHER_STEP, ROUND_OFF, Tolerance, tolerance_for
 
 __all__ = ["read_fmu", "attach", "attach_references", "OutputCheck", "Report", "check", "compare_outputs",
            "parse_parameters", "reference_gaps", "substeps_for", "validate", "register", "report_lines",
-           "BUILD_DEPENDENT_STARTS", "compare_interface", "interface", "FOLDER", "Reference", "load_reference",
+           "compare_interface", "interface", "FOLDER", "Reference", "load_reference",
            "make_reference", "readme", "Run", "RunFailed", "run_fmu", "CLOSED_LOOP_SCENARIO", "CLOSED_LOOP_STEPS",
            "MODELS", "PLANT_PULSES", "PLANT_STEPS", "STEP", "dead_zone_sweep", "grid", "in_fmu_order", "plan",
            "plant_inputs", "record_closed_loop", "regions", "PLANT_OTHER_STEP", "ROUND_OFF", "Tolerance",

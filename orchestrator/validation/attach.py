@@ -29,8 +29,29 @@ def attach_references(fmu_dir, quiet: bool = False, code: Optional[dict] = None)
     """Generate every FMU's reference (the closed-loop recording first, on the FMUs as built),
     append it to the FMU, then check the FMU: it loads, `fmpy validate` is clean and it passes
     its own reference on its default path. Called by `spacerobot build` (orchestrator/runs.py),
-    which passes the code version it keys its build cache on (default
-    orchestrator/provenance.py `library_versions()`)."""
+    which passes the code version it keys its build cache on.
+
+    Parameters
+    ----------
+    fmu_dir : str or Path
+        The folder holding every FMU of the registry (fmus/registry.py) as `<model>.fmu`.
+    quiet : bool
+        Print nothing.
+    code : dict, optional
+        The code version recorded (default orchestrator/provenance.py `library_versions()`).
+
+    Returns
+    -------
+    dict
+        model -> its Reference.
+
+    Raises
+    ------
+    ValueError
+        An FMU that already carries references.
+    SystemExit
+        An FMU that fails its own reference (its report in the message).
+    """
     fmu_dir = Path(fmu_dir)
     paths = {m: fmu_dir / f"{m}.fmu" for m in MODELS}
     mds = {m: read_fmu(p) for m, p in paths.items()}

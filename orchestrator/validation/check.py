@@ -11,6 +11,7 @@ import numpy as np
 from ..fmu import read_fmu
 from ..results import Results
 from ..system import SystemSpecError, check_value
+from .formatter import report_lines
 from .interface import compare_interface, interface
 from .references import Reference, load_reference
 from .run import RunFailed, run_fmu
@@ -145,11 +146,34 @@ def substeps_for(step: Optional[float], reference_step: float) -> int:
 
 
 def check(fmu, sets: Sequence[str] = (), step: Optional[float] = None, reference_dir=None) -> Report:
-    """Run the FMU on its reference inputs (`run_fmu`) with the `name=value` parameters `sets`,
-    at communication step `step` (default the reference's; it must divide it), compare every
-    output with the reference, the model description with the shipped interface, and run
-    `fmpy validate`."""
-    from fmpy.validation import validate_fmu
+    """Run the FMU on its reference inputs (`run_fmu`), compare every output with the
+    reference, the model description with the shipped interface, and run `fmpy validate`.
+
+    Parameters
+    ----------
+    fmu : str or Path
+        One of our FMUs (a model of fmus/registry.py).
+    sets : sequence of str
+        `name=value` parameters (typed by orchestrator/system.py `check_value`).
+    step : float, optional
+        The communication step, s (default the reference's; it must divide it).
+    reference_dir : Path, optional
+        Read the reference from this folder instead of the FMU's extra/validation/.
+
+    Returns
+    -------
+    Report
+        What was compared and found; `passed` says the verdict. An FMU call that failed is
+        in `failure`, not raised.
+
+    Raises
+    ------
+    ValueError
+        An FMU that is not ours, a bad `--set` or `--step` (named).
+    FileNotFoundError
+        A missing FMU or reference folder.
+    """
+    from fmpy.validation import validate_fmu     # loads the XML schemas: only when validating
     path = Path(fmu)
     md = read_fmu(path)
     if md.modelName not in MODELS:
@@ -176,8 +200,25 @@ def check(fmu, sets: Sequence[str] = (), step: Optional[float] = None, reference
 
 def validate(fmu, sets: Sequence[str] = (), step: Optional[float] = None, reference_dir=None,
              out: Optional[Callable[[str], None]] = print) -> Report:
-    """`check`, its report's lines (`report_lines`) each passed to `out`; the Report."""
-    from .formatter import report_lines
+    """`check`, then its report's lines (`report_lines`), each passed to `out`.
+
+    Parameters
+    ----------
+    fmu, sets, step, reference_dir
+        As for `check`.
+    out : callable, optional
+        Called with each line (default print; None: nothing printed).
+
+    Returns
+    -------
+    Report
+        `check`'s report, its `lines` set.
+
+    Raises
+    ------
+    ValueError, FileNotFoundError
+        As for `check`.
+    """
     report = check(fmu, sets, step, reference_dir)
     report.lines = report_lines(report)
     if out is not None:

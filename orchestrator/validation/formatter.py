@@ -2,9 +2,12 @@
 from __future__ import annotations
 
 import textwrap
-from typing import List
+from typing import TYPE_CHECKING, List
 
-from .check import Report
+from fmus.registry import run_settings
+
+if TYPE_CHECKING:                  # for the annotation only: check.py imports this module
+    from .check import Report
 
 __all__ = ["report_lines"]
 
@@ -22,7 +25,7 @@ def report_lines(r: Report) -> List[str]:
              f"(git {ref.made.get('code', {}).get('git', '?')}, default parameters)"]
     if r.parameters:
         lines.append("parameters set: " + ", ".join(f"{k}={v}" for k, v in r.parameters.items())
-                     + ("" if set(r.parameters) <= {"compiled_kernels"} else
+                     + ("" if set(r.parameters) <= run_settings() else
                         "  (the reference is for the defaults: a changed value is expected to fail)"))
     if r.substeps > 1:
         lines.append(f"communication step {ref.step / r.substeps:g} s: {r.substeps} steps per reference step, "

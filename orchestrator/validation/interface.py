@@ -3,7 +3,9 @@ from __future__ import annotations
 
 from typing import List
 
-__all__ = ["interface", "compare_interface", "BUILD_DEPENDENT_STARTS"]
+from fmus.registry import run_settings
+
+__all__ = ["interface", "compare_interface"]
 
 
 def _start(v):
@@ -34,12 +36,6 @@ def interface(md) -> dict:
             "variables": variables, "outputDependencies": deps}
 
 
-# Parameters whose start value records the build, not the model: `compiled_kernels` starts true
-# only where the build found a C compiler (the switch selects a path, changing no number beyond
-# round-off), so FMUs built on two machines may differ there.
-BUILD_DEPENDENT_STARTS = frozenset({"compiled_kernels"})
-
-
 def compare_interface(shipped: dict, actual: dict) -> List[str]:
     """Differences between the shipped interface and the FMU's, one line each (empty: same)."""
     problems = []
@@ -53,7 +49,11 @@ def compare_interface(shipped: dict, actual: dict) -> List[str]:
             problems.append(f"variable {name}: missing (shipped as {theirs[name]['causality']})")
             continue
         for field in ("causality", "variability", "type", "unit", "valueReference", "start"):
-            if field == "start" and name in BUILD_DEPENDENT_STARTS:
+            # A run setting's start value records the build, not the model (fmus/registry.py
+            # `run_settings`): `compiled_kernels` starts true only where the build found a C
+            # compiler (the switch selects a path, changing no number beyond round-off), so FMUs
+            # built on two machines may differ there.
+            if field == "start" and name in run_settings():
                 continue
             if theirs[name][field] != ours[name][field]:
                 problems.append(f"variable {name}: {field} shipped {theirs[name][field]!r}, "

@@ -13,6 +13,8 @@ from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 
+from fmus.registry import run_settings
+
 from ..results import Results
 from .interface import interface
 from .run import run_fmu
@@ -77,7 +79,7 @@ def make_reference(path: Path, md, inputs: Results, signal: str, source: dict, c
     """Run the FMU at its default parameters on its numpy path (`compiled_kernels` false when it
     has the switch) on `inputs`, and describe how."""
     names = {v.name for v in md.modelVariables if v.causality == "parameter"}
-    path_switch = {"compiled_kernels": False} if "compiled_kernels" in names else {}
+    path_switch = {name: False for name in sorted(run_settings()) if name in names}
     run = run_fmu(path, md, inputs, STEP, path_switch)
     feedthrough = any(u.dependencies for u in md.outputs)
     shipped = interface(md)
@@ -100,7 +102,7 @@ def readme(ref: Reference) -> str:
     m, made = ref.model, ref.made
     tol, code, h = made["tolerance"], made["code"], made["step"]
     switch = (" on its numpy reference path (`compiled_kernels` = false)"
-              if "compiled_kernels" in made["parameters"] else "")
+              if run_settings() & set(made["parameters"]) else "")
     if ref.after_step is not None:
         after_row = (f"| `{m}_ref_after_step.csv` | the outputs read right after doStep(t_k-1, {h}) with the "
                      f"inputs of row k-1 still set, labelled t_k: what a host that reads outputs only after "

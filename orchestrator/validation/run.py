@@ -13,14 +13,11 @@ from typing import List, Mapping, Optional
 
 import numpy as np
 
+from ..errors import RunFailed
 from ..fmu import Fmu
 from ..results import Results
 
 __all__ = ["Run", "RunFailed", "run_fmu"]
-
-
-class RunFailed(RuntimeError):
-    """The FMU under test refused or failed a call; the message has its logged reason."""
 
 
 @dataclass
@@ -42,8 +39,33 @@ def run_fmu(path, md, inputs: Results, step: float, parameters: Optional[Mapping
     At every row t_k: set the inputs of row k, read every output (direct feedthrough: for those
     inputs), then doStep(t_k, step) as `substeps` equal communication steps with the inputs
     held (not set again: a zero-order hold), and read the outputs once more (`Run.after_step`).
-    Parameters are set in initialization mode, with the inputs of t_0. A refused call or an
-    error logged by the FMU raises RunFailed with the FMU's message."""
+    Parameters are set in initialization mode, with the inputs of t_0.
+
+    Parameters
+    ----------
+    path : str or Path
+        The FMU.
+    md : fmpy ModelDescription
+        Its model description (orchestrator/fmu.py `read_fmu`).
+    inputs : Results
+        The input table: one column per input of the FMU, on the grid t_k.
+    step : float
+        The grid's step, s.
+    parameters : mapping, optional
+        {parameter: typed value}, set in initialization mode.
+    substeps : int
+        Communication steps per row (inputs held over them).
+
+    Returns
+    -------
+    Run
+        The outputs at every t_k, and read right after each doStep.
+
+    Raises
+    ------
+    RunFailed
+        A refused call or an error logged by the FMU, with the FMU's message.
+    """
     variables = {v.name: v for v in md.modelVariables}
     for name in inputs.names:
         if name not in variables or variables[name].causality != "input":

@@ -1,15 +1,18 @@
 """The reference inputs: the plant's torque pulses, the closed-loop histories the controllers
-and the actuator see, the actuator's sweep through every region of Eq. 21 (`plan`: all five)."""
+and the actuator see, the actuator's sweep through every region of Eq. 21 (`plan`: every FMU of
+the registry, fmus/registry.py, by its stimulus in `STIMULI`)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict, Mapping, Tuple
+from typing import Callable, Dict, Mapping, Tuple
 
 import numpy as np
 
+from fmus.registry import FMUS, INSTANCES
+
 from ..results import Results
 
-__all__ = ["STEP", "MODELS", "PLANT_PULSES", "CLOSED_LOOP_SCENARIO", "CLOSED_LOOP_STEPS", "grid", "plant_inputs",
+__all__ = ["STEP", "MODELS", "STIMULI", "PLANT_PULSES", "CLOSED_LOOP_SCENARIO", "CLOSED_LOOP_STEPS", "grid", "plant_inputs",
            "record_closed_loop", "in_fmu_order", "dead_zone_sweep", "regions", "plan"]
 
 STEP = 1e-3                         # s, the reference's communication step
@@ -21,7 +24,7 @@ CLOSED_LOOP_STEPS = 500             # 0.5 s of closed loop at 1 ms
 # on the base (which changes the angular momentum).
 PLANT_PULSES = (("tau1", 20, 100, 2.0), ("tau2", 40, 80, -1.0), ("tau0", 120, 160, 0.5),
                 ("tau1", 180, 220, -2.0), ("tau2", 220, 280, 1.5))
-MODELS = ("SpaceRobotPlant", "Reference", "SlowController", "FastController", "DeadZoneActuator")
+MODELS = tuple(e.model for e in FMUS)
 
 
 def grid(n_steps: int) -> np.ndarray:
@@ -43,8 +46,9 @@ def record_closed_loop(fmu_dir: Path) -> Tuple[Dict[str, Results], dict]:
     """Co-simulate `CLOSED_LOOP_SCENARIO` on the FMUs in fmu_dir for CLOSED_LOOP_STEPS steps
     of 1 ms (our master, Gauss-Seidel) and return every FMU's input history: model -> the
     values its inputs were set to at each t_k. Also what was run (for the readme)."""
+    # Here, not at the top: the scenarios import plant/ (scipy, ~1 s), which the command line's
+    # start (`spacerobot --help` registers this package's command) does not need.
     from .. import scenarios
-    from ..loop import INSTANCES
     from ..master import CoSimulation
     spec = scenarios.system_spec(scenarios.SCENARIOS[CLOSED_LOOP_SCENARIO], fmu_dir)
     sources = {}            # instance -> [(input, "src.output")]
@@ -106,31 +110,77 @@ def regions(tau_c: np.ndarray, tau_f: np.ndarray, b_l: float, b_r: float) -> Dic
             "right": int(np.sum(s > b_r))}
 
 
-def plan(fmu_dir: Path, mds: Mapping[str, object]) -> Dict[str, Tuple[Results, str, dict]]:
-    """Every FMU's reference inputs (the closed loop recorded first, on the FMUs in fmu_dir),
-    with the words and the machine-readable source that describe them: model -> (inputs,
-    signal, source)."""
-    histories, loop = record_closed_loop(fmu_dir)
-    loop_text = (f"the input history recorded at every 1 ms step of a closed-loop co-simulation of "
-                 f"{CLOSED_LOOP_SCENARIO} (our master, Gauss-Seidel) from t = 0 to "
-                 f"{CLOSED_LOOP_STEPS * STEP:g} s: the initial transient and the hunting about the set-point")
+def _plant(mds, histories, loop):
     pulses = ", ".join(f"{name} = {a:g} N m for t in [{first * STEP:g}, {end * STEP:g}) s"
                        for name, first, end, a in PLANT_PULSES)
+    return (plant_inputs(mds["SpaceRobotPlant"]),
+            f"rectangular torque pulses from Table 1's q(0) at rest, held over each step: "
+            f"{pulses}, otherwise 0", {"signal": "PLANT_PULSES in orchestrator/validation/signals.py"})
+
+
+def _no_inputs(mds, histories, loop):
+    return (Results([], grid(CLOSED_LOOP_STEPS), np.zeros((CLOSED_LOOP_STEPS + 1, 0))),
+            "none (the FMU has no inputs; the file holds the time grid)", {})
+
+
+def _loop_text() -> str:
+    return (f"the input history recorded at every 1 ms step of a closed-loop co-simulation of "
+            f"{CLOSED_LOOP_SCENARIO} (our master, Gauss-Seidel) from t = 0 to "
+            f"{CLOSED_LOOP_STEPS * STEP:g} s: the initial transient and the hunting about the set-point")
+
+
+def _closed_loop(model: str) -> Callable:
+    def stimulus(mds, histories, loop):
+        return in_fmu_order(mds[model], histories[model]), _loop_text(), loop
+    return stimulus
+
+
+def _actuator(mds, histories, loop):
     actuator = in_fmu_order(mds["DeadZoneActuator"], histories["DeadZoneActuator"])
     sweep = dead_zone_sweep(mds["DeadZoneActuator"], len(actuator.time))
     actuator = Results(actuator.names, np.concatenate([actuator.time, sweep.time]),
                        np.vstack([actuator.values, sweep.values]))
-    return {
-        "SpaceRobotPlant": (plant_inputs(mds["SpaceRobotPlant"]),
-                            f"rectangular torque pulses from Table 1's q(0) at rest, held over each step: "
-                            f"{pulses}, otherwise 0", {"signal": "PLANT_PULSES in orchestrator/validation/signals.py"}),
-        "Reference": (Results([], grid(CLOSED_LOOP_STEPS), np.zeros((CLOSED_LOOP_STEPS + 1, 0))),
-                      "none (the FMU has no inputs; the file holds the time grid)", {}),
-        "SlowController": (in_fmu_order(mds["SlowController"], histories["SlowController"]), loop_text, loop),
-        "FastController": (in_fmu_order(mds["FastController"], histories["FastController"]), loop_text, loop),
-        "DeadZoneActuator": (actuator, loop_text + f"; then {len(sweep.time)} rows sweeping each joint's "
-                             "tau_c + tau_f through every region of Eq. 21 at the default widths: 3 b_l, "
-                             "b_l - 1 ulp, b_l (as tau_c alone and as (b_l - 1) + 1), b_l + 1 ulp, b_l/2, 0 and "
-                             "the mirror images on the right (dead_zone_sweep in orchestrator/validation/signals.py)",
-                             loop),
-    }
+    return (actuator, _loop_text() + f"; then {len(sweep.time)} rows sweeping each joint's "
+            "tau_c + tau_f through every region of Eq. 21 at the default widths: 3 b_l, "
+            "b_l - 1 ulp, b_l (as tau_c alone and as (b_l - 1) + 1), b_l + 1 ulp, b_l/2, 0 and "
+            "the mirror images on the right (dead_zone_sweep in orchestrator/validation/signals.py)", loop)
+
+
+# model -> its validation stimulus: (model descriptions, the closed loop's input histories, what
+# was run) -> (inputs, the words that describe them, their machine-readable source). The one
+# place the validation attaches to the registry's FMUs (fmus/registry.py).
+STIMULI: Dict[str, Callable] = {
+    "Reference": _no_inputs,
+    "SpaceRobotPlant": _plant,
+    "SlowController": _closed_loop("SlowController"),
+    "FastController": _closed_loop("FastController"),
+    "DeadZoneActuator": _actuator,
+}
+
+
+def plan(fmu_dir: Path, mds: Mapping[str, object]) -> Dict[str, Tuple[Results, str, dict]]:
+    """Every FMU's reference inputs (the closed loop recorded first, on the FMUs in fmu_dir).
+
+    Parameters
+    ----------
+    fmu_dir : Path
+        The folder holding every FMU of the registry as `<model>.fmu`.
+    mds : mapping
+        model -> its fmpy model description.
+
+    Returns
+    -------
+    dict
+        model -> (inputs, signal, source): the input table, the words and the machine-readable
+        source that describe it.
+
+    Raises
+    ------
+    KeyError
+        An FMU of the registry without a stimulus in `STIMULI` (named).
+    """
+    missing = [m for m in MODELS if m not in STIMULI]
+    if missing:
+        raise KeyError(f"no validation stimulus for {', '.join(missing)} (orchestrator/validation/signals.py STIMULI)")
+    histories, loop = record_closed_loop(fmu_dir)
+    return {m: STIMULI[m](mds, histories, loop) for m in MODELS}
