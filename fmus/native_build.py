@@ -71,7 +71,41 @@ def _plant_constants() -> Dict[str, object]:
     return {"PLANT_N_LINKS": len(modes), "PLANT_MODES": modes, "PLANT_N": StateLayout(modes).n}
 
 
+def _slow_constants() -> Dict[str, object]:
+    """The plant's structure and the plant fields the SlowController does not carry, at
+    PlantParameters' defaults (its pythonfmu FMU's copy of the plant has them)."""
+    from fmus.slow_controller_fmu import SlowController
+    from plant.parameters import PlantParameters, StateLayout
+    modes = tuple(SlowController.MODES)
+    d = PlantParameters.for_structure(modes)
+    return {"PLANT_N_LINKS": len(modes), "PLANT_MODES": modes, "PLANT_N": StateLayout(modes).n,
+            "PLANT_EI": tuple(float(x) for x in d.EI), "PLANT_K_CHI": float(d.k_chi),
+            "PLANT_DAMPING": tuple(float(x) for x in d.modal_damping)}
+
+
+def _fast_constants() -> Dict[str, object]:
+    """The plant's structure, its default modal damping (not a FastController parameter) and the
+    too-large-step warning's tolerance (fmus/fast_controller_fmu.py)."""
+    from fmus import fast_controller_fmu
+    from plant.parameters import PlantParameters, StateLayout
+    modes = tuple(fast_controller_fmu.FastController.MODES)
+    d = PlantParameters.for_structure(modes)
+    return {"PLANT_N_LINKS": len(modes), "PLANT_MODES": modes, "PLANT_N": StateLayout(modes).n,
+            "PLANT_DAMPING": tuple(float(x) for x in d.modal_damping),
+            "STEP_TOLERANCE": float(fast_controller_fmu.STEP_TOLERANCE)}
+
+
 _PLANT_C = ("fmus/native/plant_checks.c", "fmus/native/plant_setup.c", "fmus/native/eigen.c")
+_FAST_H = ("controllers/kernel.c", "plant/kernel.c", "plant/kernel_common.h", "fmus/native/controller_checks.h",
+           "fmus/native/plant_checks.h", "fmus/native/plant_setup.h", "fmus/native/rigid_fit.h",
+           "fmus/native/fast_setup.h", "fmus/native/lqr.h", "fmus/native/riccati.h", "fmus/native/eigen.h",
+           "fmus/native/linalg.h", "fmus/native/pyfmt.h")
+_FAST_C = _PLANT_C + ("fmus/native/controller_checks.c", "fmus/native/rigid_fit.c", "fmus/native/fast_setup.c",
+                      "fmus/native/lqr.c", "fmus/native/riccati.c")
+_SLOW_H = ("controllers/kernel.c", "plant/kernel.c", "plant/kernel_common.h", "fmus/native/controller_checks.h",
+           "fmus/native/plant_checks.h", "fmus/native/plant_setup.h", "fmus/native/rigid_fit.h",
+           "fmus/native/slow_setup.h", "fmus/native/eigen.h", "fmus/native/linalg.h", "fmus/native/pyfmt.h")
+_SLOW_C = _PLANT_C + ("fmus/native/controller_checks.c", "fmus/native/rigid_fit.c", "fmus/native/slow_setup.c")
 # model -> (model file in fmus/native/models, repository files it #includes by path under sources/,
 #           constants from the Python sources, further repository C files compiled with it)
 MODELS = {
@@ -80,6 +114,8 @@ MODELS = {
     "SpaceRobotPlant": ("plant.c", ("plant/kernel.c", "plant/kernel_common.h", "fmus/native/plant_checks.h",
                                     "fmus/native/plant_setup.h", "fmus/native/eigen.h", "fmus/native/pyfmt.h"),
                         _plant_constants, _PLANT_C),
+    "SlowController": ("slow_controller.c", _SLOW_H, _slow_constants, _SLOW_C),
+    "FastController": ("fast_controller.c", _FAST_H, _fast_constants, _FAST_C),
 }
 
 

@@ -43,6 +43,7 @@ typedef struct {
     int dirty, preview_valid, preview_broken, nonfinite;
     double time;
     double *v, *good, *state;
+    size_t n_state;             /* doubles in state */
     void *work;
     char failure[MSG_SIZE];
 } Instance;
@@ -204,6 +205,23 @@ static int model_setup(const Instance *c, const double *v, void *work, sr_msg *m
     return c->m->setup(v, work, &mem, msg);
 }
 
+/* doubles of state for the parameters in v */
+static size_t state_n(const sr_model *m, const double *v) { return m->state_size ? m->state_size(v) : m->n_state; }
+
+/* c->state sized for c->v (zeroed when its size changes); 0, or 1 out of memory (unchanged) */
+static int fit_state(Instance *c)
+{
+    const size_t n = state_n(c->m, c->v);
+    double *s;
+    if (n == c->n_state) return 0;
+    s = (double *)c->cb.allocateMemory(n ? n : 1, sizeof(double));
+    if (!s) return 1;
+    c->cb.freeMemory(c->state);
+    c->state = s;
+    c->n_state = n;
+    return 0;
+}
+
 static void free_work(const Instance *c, void *work)
 {
     sr_memory mem;
@@ -230,6 +248,9 @@ static void refresh(Instance *c)
             if (model_setup(c, c->v, c->work, &msg)) {
                 c->preview_broken = 1;
                 logf_(c, fmi2Warning, "outputs not computable yet: %s", text);
+            } else if (fit_state(c)) {
+                c->preview_broken = 1;
+                logf_(c, fmi2Warning, "outputs not computable yet: out of memory for the state");
             } else
                 c->m->reset(c->v, c->work, c->state);
             c->dirty = 1;
@@ -276,7 +297,7 @@ static void start_values(Instance *c)
 {
     size_t i;
     for (i = 0; i < c->m->n_vars; i++) c->v[i] = c->good[i] = c->m->vars[i].start;
-    memset(c->state, 0, (c->m->n_state ? c->m->n_state : 1) * sizeof(double));
+    memset(c->state, 0, (c->n_state ? c->n_state : 1) * sizeof(double));
     c->phase = INSTANTIATED;
     c->initialized = c->failed = c->nonfinite = 0;
     c->dirty = 1;
@@ -331,6 +352,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         INSTANTIATE_FAIL("%s: fmi2Instantiate: out of memory", instanceName);
     }
     memcpy(c->name, instanceName, n);
+    c->n_state = m->n_state;
     start_values(c);
     return c;
 }
@@ -410,6 +432,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
     if (check_parameters(c, c->v, c->work, &msg)) {
         snprintf(full, sizeof full, "initialization rejected: %s", text);
         set_failure(c, full);
+        return fmi2OK;
+    }
+    if (fit_state(c)) {
+        set_failure(c, "initialization rejected: out of memory for the state");
         return fmi2OK;
     }
     c->initialized = 1;
@@ -748,14 +774,14 @@ static size_t encode(const Instance *c, unsigned char *out)
     put_text(&w, c->m->identifier);
     put_text(&w, c->m->guid);
     put_u32(&w, (uint32_t)c->m->n_vars);
-    put_u32(&w, (uint32_t)c->m->n_state);
+    put_u32(&w, (uint32_t)c->n_state);
     put_u32(&w, (uint32_t)c->phase);
     put_u32(&w, (uint32_t)c->initialized);
     put_u32(&w, (uint32_t)c->failed);
     put_text(&w, c->failed ? c->failure : "");
     put_f64(&w, c->time);
     for (i = 0; i < c->m->n_vars; i++) put_f64(&w, c->v[i]);
-    for (i = 0; i < c->m->n_state; i++) put_f64(&w, c->state[i]);
+    for (i = 0; i < c->n_state; i++) put_f64(&w, c->state[i]);
     return w.at;
 }
 
@@ -826,11 +852,15 @@ static int same_parameters(const Instance *c, const double *v)
     return 1;
 }
 
-/* Decode and check `bytes` against this FMU into the given arrays (not the instance's); 0, or
- * nonzero with the reason. `work` is scratch for the model's setup. */
+/* Decode and check `bytes` against this FMU into the given arrays (not the instance's; the state
+ * into *state_out, n_state_out doubles, allocated here: the caller frees it); 0, or nonzero with
+ * the reason. `work` is scratch for the model's setup. */
 static int decode(const Instance *c, const unsigned char *bytes, size_t size, int *phase, int *initialized,
-                  int *failed, char *failure, double *time, double *v, double *state, void *work, sr_msg *msg)
+                  int *failed, char *failure, double *time, double *v, double **state_out, size_t *n_state_out,
+                  void *work, sr_msg *msg)
 {
+    double *state;
+    uint32_t n_state;
     Reader r = {bytes, 0, size, msg, 0};
     char rb[32], inner[MSG_SIZE];
     sr_msg setup_msg = {inner, sizeof inner};
@@ -844,7 +874,10 @@ static int decode(const Instance *c, const unsigned char *bytes, size_t size, in
     expect_text(&r, "modelIdentifier", c->m->identifier);
     expect_text(&r, "guid", c->m->guid);
     expect_u32(&r, "n_vars", (uint32_t)c->m->n_vars);
-    expect_u32(&r, "n_state", (uint32_t)c->m->n_state);
+    if (c->m->state_size)
+        n_state = get_u32(&r, "n_state");       /* checked against the parameters below */
+    else
+        expect_u32(&r, "n_state", n_state = (uint32_t)c->m->n_state);
     *phase = (int)get_u32(&r, "phase");
     *initialized = (int)get_u32(&r, "initialized");
     *failed = (int)get_u32(&r, "failed");
@@ -864,7 +897,15 @@ static int decode(const Instance *c, const unsigned char *bytes, size_t size, in
     if (*failed != (n > 0)) return sr_fail(msg, "field failure: %s with failed=%d", n ? "a message" : "empty", *failed);
     *time = get_f64(&r, "time");
     for (i = 0; i < c->m->n_vars; i++) v[i] = get_f64(&r, c->m->vars[i].name);
-    for (i = 0; i < c->m->n_state; i++) state[i] = get_f64(&r, "state");
+    if (r.bad) return 1;
+    if (n_state != state_n(c->m, v))
+        return sr_fail(msg, "field n_state: %u, this FMU's for the state's parameters is %lu", n_state,
+                       (unsigned long)state_n(c->m, v));
+    if ((size - r.at) / 8 < n_state) return sr_fail(msg, "field state: the state ends after %lu bytes", (unsigned long)size);
+    *state_out = state = (double *)c->cb.allocateMemory(n_state ? n_state : 1, sizeof(double));
+    if (!state) return sr_fail(msg, "out of memory");
+    *n_state_out = n_state;
+    for (i = 0; i < n_state; i++) state[i] = get_f64(&r, "state");
     if (r.bad) return 1;
     if (r.at != size) return sr_fail(msg, "size: %lu bytes, this FMU's states have %lu", (unsigned long)size, (unsigned long)r.at);
     if (!isfinite(*time)) return sr_fail(msg, "field time: %s, must be finite", sr_repr(*time, rb));
@@ -877,7 +918,7 @@ static int decode(const Instance *c, const unsigned char *bytes, size_t size, in
         if (var->causality == SR_OUTPUT && *initialized && !*failed && c->m->feedthrough && !isfinite(v[i]))
             return sr_fail(msg, "field %s: %s, must be finite (an output of an initialized FMU)", var->name, sr_repr(v[i], rb));
     }
-    for (i = 0; i < c->m->n_state; i++)
+    for (i = 0; i < n_state; i++)
         if (!isfinite(state[i])) return sr_fail(msg, "field state[%lu]: %s, must be finite", (unsigned long)i, sr_repr(state[i], rb));
     if (*initialized && !same_parameters(c, v) && check_parameters(c, v, work, &setup_msg))
         return sr_fail(msg, "the state's parameters are invalid: %s", inner);
@@ -912,6 +953,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate)
     size_t size;
     if (!c) return fmi2Error;
     if (!FMUstate) return REFUSE(c, "fmi2GetFMUstate: FMUstate is NULL");
+    if (fit_state(c)) return REFUSE(c, "fmi2GetFMUstate: out of memory");
     size = encode(c, NULL);
     s = (State *)*FMUstate;
     if (s && s->tag != STATE_OBJECT) return REFUSE(c, "fmi2GetFMUstate: *FMUstate is not a state of this FMU");
@@ -934,24 +976,28 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
     sr_msg msg = {text, sizeof text};
     int phase, initialized, failed;
     double time;
-    double *v, *state;
+    double *v, *state = NULL;
+    size_t n_state = 0;
     void *work;
     fmi2Status status = fmi2OK;
     if (!c) return fmi2Error;
     if (!s || s->tag != STATE_OBJECT)
         return REFUSE(c, "fmi2SetFMUstate refused, the instance is unchanged: not a state of this FMU");
     v = (double *)c->cb.allocateMemory(c->m->n_vars, sizeof(double));
-    state = (double *)c->cb.allocateMemory(c->m->n_state ? c->m->n_state : 1, sizeof(double));
     work = c->cb.allocateMemory(c->m->work_size ? c->m->work_size : 1, 1);
-    if (!v || !state || !work)
+    if (!v || !work)
         status = REFUSE(c, "fmi2SetFMUstate: out of memory");
-    else if (decode(c, s->bytes, s->size, &phase, &initialized, &failed, failure, &time, v, state, work, &msg))
+    else if (decode(c, s->bytes, s->size, &phase, &initialized, &failed, failure, &time, v, &state, &n_state, work,
+                    &msg))
         status = REFUSE(c, "fmi2SetFMUstate refused, the instance is unchanged: %s", text);
     else {
         const int rebuild = initialized && !same_parameters(c, v);
         memcpy(c->v, v, c->m->n_vars * sizeof(double));
         memcpy(c->good, v, c->m->n_vars * sizeof(double));
-        memcpy(c->state, state, c->m->n_state * sizeof(double));
+        c->cb.freeMemory(c->state);        /* the state's, of its size */
+        c->state = state;
+        c->n_state = n_state;
+        state = NULL;
         if (rebuild) check_parameters(c, c->v, c->work, &msg);   /* accepted by decode: rebuilt here */
         c->phase = phase;
         c->initialized = initialized;
@@ -1012,19 +1058,19 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
     sr_msg msg = {text, sizeof text};
     int phase, initialized, failed;
     double time;
-    double *v, *state;
+    double *v, *state = NULL;
+    size_t n_state = 0;
     void *work;
     State *s = NULL;
     fmi2Status status = fmi2OK;
     if (!c) return fmi2Error;
     if (!FMUstate) return REFUSE(c, "fmi2DeSerializeFMUstate: FMUstate is NULL");
     v = (double *)c->cb.allocateMemory(c->m->n_vars, sizeof(double));
-    state = (double *)c->cb.allocateMemory(c->m->n_state ? c->m->n_state : 1, sizeof(double));
     work = c->cb.allocateMemory(c->m->work_size ? c->m->work_size : 1, 1);
-    if (!v || !state || !work)
+    if (!v || !work)
         status = REFUSE(c, "fmi2DeSerializeFMUstate: out of memory");
     else if (decode(c, (const unsigned char *)serializedState, size, &phase, &initialized, &failed, failure, &time,
-                    v, state, work, &msg))
+                    v, &state, &n_state, work, &msg))
         status = REFUSE(c, "fmi2DeSerializeFMUstate refused: %s", text);
     else if (!(s = new_state(c, size)))
         status = REFUSE(c, "fmi2DeSerializeFMUstate: out of memory");

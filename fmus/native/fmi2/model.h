@@ -3,7 +3,7 @@
  *
  * The wrapper owns every variable's value: `v`, one double per value reference (the value
  * references are 0..n_vars-1; Integer and Boolean values are held exactly as doubles), plus
- * the model's state (`state`, n_state doubles, saved in an FMU state) and its derived data
+ * the model's state (`state`, n_state doubles or state_size(v), saved in an FMU state) and its derived data
  * (`work`, work_size bytes, rebuilt by `setup` from the parameters, never saved). A model file
  * defines one `const sr_model SR_MODEL` from its generated configuration header
  * (<model>_config.h, made by fmus/native_build.py from the pythonfmu FMU's model description:
@@ -76,6 +76,10 @@ typedef struct {
                 sr_msg *msg);
     /* Free what setup allocated in `work` through `mem` (NULL: nothing is allocated). */
     void (*release)(void *work, const sr_memory *mem);
+    /* Doubles of state for the parameters in v, when that depends on them (NULL: n_state, fixed):
+     * any parameter values, valid or not; the wrapper sizes the state before `reset` and saves it
+     * with its size, checked against this function of the saved parameters on restore. */
+    size_t (*state_size)(const double *v);
 } sr_model;
 
 extern const sr_model SR_MODEL;
