@@ -4,7 +4,7 @@ Reproducible: `write_zip` writes members in the order given, each with the same 
 (`SOURCE_DATE_EPOCH` when set, else 1980-01-01 00:00:00, the earliest a zip can hold), the
 same permissions (0644; 0755 under binaries/) and the Unix "made by" field, so the same
 members give the same bytes on any machine with the same zlib. fmus/build.py writes the FMUs
-with it, orchestrator/system.py the SSPs, orchestrator/runs.py the FMUs after the validation
+with it, orchestrator/ssp.py the SSPs, orchestrator/runs.py the FMUs after the validation
 references are appended.
 
 Cache: `digest` hashes what a built file depends on (file contents, versions, options) into a

@@ -266,6 +266,25 @@ def _readme(model: str, cc_version: str) -> bytes:
             f"Rebuild the binary from this folder with:\n  {cmd}\n").encode()
 
 
+def _guid(model: str, xml: bytes, cc_version: str) -> str:
+    """The GUID: every member but the binary, with the GUID blank, and what compiles the binary."""
+    from plant import native
+    draft = [(n, d, zipfile.ZIP_DEFLATED) for n, d in source_members(model, xml, "")]
+    draft += [("sources/README.txt", _readme(model, cc_version), zipfile.ZIP_DEFLATED),
+              ("modelDescription.xml", native_model_description(xml, model, ""), zipfile.ZIP_DEFLATED),
+              ("toolchain", " ".join(_compile_command(cc_version, model, "x") + [native.platform_tag()]).encode(), 0)]
+    return content_guid(sorted(draft))
+
+
+def input_key(model: str, pythonfmu_fmu: Path, cc: str) -> str:
+    """The build cache's key of the native FMU of `model`: its GUID (a function of the sources and
+    headers, the generated header, the compiler, the flags and the pythonfmu FMU's model
+    description)."""
+    from plant import native
+    with zipfile.ZipFile(pythonfmu_fmu) as z:
+        return _guid(model, z.read("modelDescription.xml"), native.compiler_version(cc))
+
+
 def build_model(model: str, pythonfmu_fmu: Path, out_dir: Path, cc: Optional[str] = None) -> Path:
     """The native FMU of `model` from the model description of its pythonfmu FMU."""
     from plant import native
@@ -277,12 +296,7 @@ def build_model(model: str, pythonfmu_fmu: Path, out_dir: Path, cc: Optional[str
     cc_version = native.compiler_version(cc)
     with zipfile.ZipFile(pythonfmu_fmu) as z:
         xml = z.read("modelDescription.xml")
-    # the GUID: every member but the binary, with the GUID blank, and what compiles the binary
-    draft = [(n, d, zipfile.ZIP_DEFLATED) for n, d in source_members(model, xml, "")]
-    draft += [("sources/README.txt", _readme(model, cc_version), zipfile.ZIP_DEFLATED),
-              ("modelDescription.xml", native_model_description(xml, model, ""), zipfile.ZIP_DEFLATED),
-              ("toolchain", " ".join(_compile_command(cc_version, model, "x") + [native.platform_tag()]).encode(), 0)]
-    guid = content_guid(sorted(draft))
+    guid = _guid(model, xml, cc_version)
     members = [(n, d, zipfile.ZIP_DEFLATED) for n, d in source_members(model, xml, guid)]
     members += [("sources/README.txt", _readme(model, cc_version), zipfile.ZIP_DEFLATED),
                 ("modelDescription.xml", native_model_description(xml, model, guid), zipfile.ZIP_DEFLATED)]

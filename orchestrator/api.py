@@ -133,7 +133,7 @@ def load_system(system: System, *, set=None, build_dir=BUILD_DIR, build: bool = 
 def simulate(system: System, *, step: Optional[float] = None, stop_time: Optional[float] = None, set=None,
              algorithm: str = "gauss-seidel", record: Optional[Sequence[str]] = None,
              decimation: Optional[int] = None, build_dir=BUILD_DIR, build: bool = True,
-             progress: bool = False, check_stability: bool = True) -> Results:
+             progress: bool = False, check_stability: bool = True, fmus: str = "pythonfmu") -> Results:
     """One co-simulation of a system by our master, the results in memory.
 
     Parameters
@@ -160,6 +160,9 @@ def simulate(system: System, *, step: Optional[float] = None, stop_time: Optiona
         Progress lines on stderr.
     check_stability : bool
         For a shipped scenario by name, warn on stderr when `step` is beyond its stable step.
+    fmus : {"pythonfmu", "native"}
+        For a shipped scenario by name, its SSP on the pythonfmu FMUs (default) or on the native C
+        FMUs (build_dir/ssp/native, made by the build when a C compiler is found).
 
     Returns
     -------
@@ -199,7 +202,7 @@ def simulate(system: System, *, step: Optional[float] = None, stop_time: Optiona
     return run_scenario(runnable, step=step, stop_time=stop_time, overrides=_assignments(set), algorithm=algorithm,
                         decimation=decimation, record=list(record) if record is not None else None,
                         build_dir=Path(build_dir), progress=progress, quiet=True,
-                        check_stability=check_stability and not isinstance(system, SystemSpec))
+                        check_stability=check_stability and not isinstance(system, SystemSpec), fmus=fmus)
 
 
 def open_system(system: System, *, step: Optional[float] = None, stop_time: Optional[float] = None, set=None,
@@ -282,7 +285,7 @@ def write_ssp(spec: SystemSpec, path) -> Path:
     >>> orchestrator.write_ssp(spec.with_settings(stop_time=5.0), "modified.ssp")
     PosixPath('modified.ssp')
     """
-    from .system import write_ssp as _write
+    from .ssp import write_ssp as _write
     return _write(spec, path)
 
 

@@ -25,10 +25,11 @@ try:
     from fmus.build import build_all
 
     from .errors import SystemSpecError
-    from .master import ALGORITHMS, CoSimulationError, Interrupted, check_timing, deferred_sigint
+    from .interrupts import deferred_sigint
+    from .master import ALGORITHMS, CoSimulationError, Interrupted, check_timing
     from .provenance import REPO
     from .results import Results
-    from .runs import BUILD, build, check_output, prepare_output, run_scenario, write_atomic
+    from .runs import BUILD, FMU_KINDS, build, check_output, prepare_output, run_scenario, write_atomic
 except KeyboardInterrupt:           # Ctrl-C while the command starts: no traceback (main() does the rest)
     print("error: interrupted (Ctrl-C) while starting: no output folder touched", file=sys.stderr)
     raise SystemExit(130)
@@ -110,7 +111,8 @@ def cmd_run(args):
     try:
         run_scenario(args.scenario, step=args.step, stop_time=args.stop_time, overrides=args.set,
                      algorithm=args.algorithm, out_dir=out, decimation=args.decimation,
-                     record=args.record or None, build_dir=Path(args.build_dir), progress=not args.quiet)
+                     record=args.record or None, build_dir=Path(args.build_dir), progress=not args.quiet,
+                     fmus=args.fmus)
     except Interrupted as exc:
         raise _interrupted(exc)
     except CoSimulationError as exc:
@@ -133,7 +135,7 @@ def cmd_compare(args):
         try:
             results[variant] = run_scenario(name, step=args.step, stop_time=args.stop_time, overrides=args.set,
                                             algorithm=args.algorithm, out_dir=out, build_dir=Path(args.build_dir),
-                                            progress=not args.quiet)
+                                            progress=not args.quiet, fmus=args.fmus)
         except Interrupted as exc:       # the runs' files are written (marked); no report
             raise _interrupted(exc)
         except CoSimulationError as exc:
@@ -218,6 +220,8 @@ def _main(argv=None):
                        help="override a parameter, e.g. --set actuator.b_r1=3 (repeatable)")
         p.add_argument("--algorithm", choices=ALGORITHMS, default="gauss-seidel")
         p.add_argument("--no-build", action="store_true", help="use the FMUs/SSPs already in --build-dir")
+        p.add_argument("--fmus", choices=FMU_KINDS, default="pythonfmu",
+                       help="the pythonfmu FMUs (default) or the native C ones (build/ssp/native)")
         p.add_argument("--quiet", action="store_true", help="no progress indication")
 
     p = sub.add_parser("run", help="run one scenario (shipped name or .ssp file)")

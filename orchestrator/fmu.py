@@ -183,7 +183,7 @@ class Fmu:
         Parameters
         ----------
         values : mapping
-            {variable: value}, typed already (orchestrator/system.py `check_value`).
+            {variable: value}, typed already (orchestrator/overrides.py `check_value`).
 
         Raises
         ------

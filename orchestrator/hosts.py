@@ -26,7 +26,7 @@ from typing import Dict, List, Optional, Tuple
 
 from fmpy.ssp.ssd import Parameter, ParameterSet
 
-from .system import read_ssp
+from .ssp import read_ssp
 
 
 def libpython() -> Optional[Path]:

@@ -31,7 +31,7 @@ from plant.parameters import StateLayout
 from plant.setup import PlantBuild, build_plant
 
 from .scenarios import SCENARIOS
-from .system import apply_overrides, with_plant_copies
+from .overrides import apply_overrides, with_plant_copies
 
 __all__ = ["MODES", "INSTANCES", "fmu_tables", "model_tables", "Components", "components", "slow_command",
            "fast_command", "dead_zone_actuator", "chain", "gauss_seidel_step", "parameter_kinds",
@@ -171,7 +171,7 @@ def parameter_kinds(modes=MODES) -> Dict[str, Dict[str, str]]:
 def scenario_parameters(name: str, overrides=()) -> Dict[str, Dict[str, object]]:
     """A shipped scenario's FMU parameters (orchestrator/scenarios.py), plant values copied to
     the components that model the plant, then the `instance.variable=value` overrides applied as
-    `--set` applies them (orchestrator/system.py)."""
+    `--set` applies them (orchestrator/overrides.py)."""
     if name not in SCENARIOS:
         raise KeyError(f"unknown scenario {name!r}; shipped: {', '.join(SCENARIOS)}")
     kinds = parameter_kinds()

@@ -38,8 +38,8 @@ CODE_SUFFIXES = (".py", ".c", ".h", ".ssd")
 # record the closed loop, drive the FMUs and write the files (orchestrator/validation/, every
 # module of it), as names under orchestrator.
 _VALIDATION = REPO / "orchestrator" / "validation"
-REFERENCE_MODULES = ("__init__", "errors", "master", "fmu", "results", "provenance", "loop", "scenarios", "system",
-                     "runs") \
+REFERENCE_MODULES = ("__init__", "errors", "master", "interrupts", "session", "fmu", "results", "provenance", "loop",
+                     "scenarios", "system", "overrides", "ssp", "runs") \
     + tuple("validation" + ("" if p.stem == "__init__" else f".{p.stem}") for p in sorted(_VALIDATION.glob("*.py")))
 
 

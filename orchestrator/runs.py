@@ -22,15 +22,19 @@ from fmus import build_cache
 
 from . import validation
 from .errors import OutputError
-from .master import CoSimulation, CoSimulationError, Interrupted, check_timing, deferred_sigint
+from .interrupts import deferred_sigint
+from .master import CoSimulation, CoSimulationError, Interrupted, check_timing
 from .provenance import REFERENCE_MODULES as _REFERENCE_MODULES  # noqa: F401 (tests/test_build_cache.py)
 from .provenance import files_digest, library_versions, reference_sources, versions
 from .results import Results
 
-__all__ = ["BUILD", "OutputError", "RESULT_SUFFIXES", "build", "stability_warning", "check_output", "prepare_output",
+__all__ = ["BUILD", "FMU_KINDS", "OutputError", "RESULT_SUFFIXES", "build", "stability_warning", "check_output", "prepare_output",
            "write_atomic", "default_decimation", "run_scenario"]
 
 BUILD = Path("build")
+# which FMUs a shipped scenario's SSP packs: the pythonfmu ones (build/ssp) or the native C ones
+# (build/ssp/native, fmus/native_build.py); the same SSD in both
+FMU_KINDS = ("pythonfmu", "native")
 
 
 def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = True,
@@ -91,7 +95,58 @@ def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = 
     fresh += [f"{len(ssp_keys) - len(stale)} SSPs"] if len(stale) < len(ssp_keys) else []
     line = "; ".join(done + ([" and ".join(fresh) + " up to date"] if fresh else []))
     print(f"{build_dir}/: {line}" + (f" ({time.perf_counter() - t0:.1f} s)" if done else ""), file=sys.stderr)
+    _build_native(fmu_dir, ssp_dir, ssds, compile_kernels, force, quiet)
     return fmu_dir, ssp_dir
+
+
+def _build_native(fmu_dir: Path, ssp_dir: Path, ssds: dict, compile_kernels: bool, force: bool, quiet: bool) -> None:
+    """The native FMUs (fmus/native_build.py) -> fmu_dir/native from the pythonfmu FMUs' model
+    descriptions, and the same SSDs packed with them -> ssp_dir/native; cached as build() does
+    (an FMU's key: its GUID, fmus/native_build.py `input_key`; an SSP's: its SSD and those keys).
+    Without a C compiler (or with --no-compile): one note line, and nothing built. One line on
+    stderr says what was done."""
+    from fmus import native_build
+    from plant import native
+    from . import scenarios
+    cc = native.find_compiler() if compile_kernels else None
+    if cc is None:
+        why = "--no-compile" if not compile_kernels else "no C compiler found (set CC, or install cc/gcc/clang)"
+        print(f"note: {why}: no native FMUs built", file=sys.stderr)
+        return
+    t0 = time.perf_counter()
+    nat_dir, nat_ssp = fmu_dir / "native", ssp_dir / "native"
+    keys = {f"{m}.fmu": native_build.input_key(m, fmu_dir / f"{m}.fmu", cc) for m in native_build.MODELS}
+    manifest = build_cache.Manifest(nat_dir)
+    stale = [n for n, k in keys.items() if force or not manifest.fresh(n, k)]
+    done = []
+    if stale:
+        with deferred_sigint() as interrupt:
+            try:
+                native_build.build_native(nat_dir, [Path(n).stem for n in stale], pythonfmu_dir=fmu_dir, cc=cc)
+            except native_build.NativeBuildError as exc:
+                raise SystemExit(f"error: native FMUs: {exc}") from None
+            if interrupt.requested:
+                return
+            for name in stale:
+                manifest.record(name, keys[name])
+            manifest.save()
+        done.append(f"{len(stale)} native FMUs built")
+    ssp_keys = {name: build_cache.digest(ssd, keys) for name, ssd in ssds.items()}
+    ssp_manifest = build_cache.Manifest(nat_ssp)
+    stale_ssp = [n for n, k in ssp_keys.items() if force or not ssp_manifest.fresh(n, k)]
+    if stale_ssp:
+        ssps = scenarios.build_ssps(nat_dir, nat_ssp, [Path(n).stem for n in stale_ssp])
+        for name in stale_ssp:
+            ssp_manifest.record(name, ssp_keys[name])
+        ssp_manifest.save()
+        done.append(f"{len(stale_ssp)} native SSPs packed")
+        if not quiet:
+            for p in ssps.values():
+                print(f"packed {p}")
+    fresh = [f"{len(keys)} native FMUs"] if not stale else []
+    fresh += [f"{len(ssp_keys)} native SSPs"] if not stale_ssp else []
+    line = "; ".join(done + ([" and ".join(fresh) + " up to date"] if fresh else []))
+    print(f"{nat_dir}/: {line}" + (f" ({time.perf_counter() - t0:.1f} s)" if done else ""), file=sys.stderr)
 
 
 def stability_warning(name: str, step: float, algorithm: str, overrides: Sequence[str]) -> Optional[str]:
@@ -185,11 +240,12 @@ def default_decimation(step: float) -> int:
 
 def run_scenario(name: str, step=None, stop_time=None, overrides=(), algorithm="gauss-seidel", out_dir=None,
                  decimation=None, record=None, build_dir=BUILD, progress=True, check_stability=True,
-                 tag=None, quiet=False) -> Results:
+                 tag=None, quiet=False, fmus="pythonfmu") -> Results:
     """One co-simulation of a shipped scenario (by name; its packed SSP in build_dir/ssp) or of
     any .ssp file: its default step and its DefaultExperiment stop time unless given, the
     overrides applied (`instance.variable=value`), recorded every ~1 ms by default (and at the
     final point), written to out_dir as `<stem>.csv` and `<stem>.json` (metadata) when given.
+    `fmus="native"`: a shipped scenario on the native C FMUs (build_dir/ssp/native).
 
     Order: the inputs checked (scenario, overrides, step, stop time, decimation), the output
     folder checked and this stem's earlier results removed (`prepare_output`), the stability
@@ -201,9 +257,11 @@ def run_scenario(name: str, step=None, stop_time=None, overrides=(), algorithm="
     check_timing(step, stop_time)
     from .system import SystemSpec
     if isinstance(name, SystemSpec):     # a system made in a script (orchestrator.simulate): no advice
+        if fmus != "pythonfmu":
+            raise ValueError(f"fmus {fmus!r} with a SystemSpec: its components name their FMUs")
         spec, sc, name = name.copy().override(list(overrides)), None, name.name
     else:
-        spec = scenarios.load(name, Path(build_dir) / "ssp").override(list(overrides))
+        spec = scenarios.load(name, Path(build_dir) / "ssp", fmus).override(list(overrides))
         sc = scenarios.SCENARIOS.get(Path(name).stem) if Path(name).suffix != ".ssp" else None
     step = step if step is not None else (sc.step if sc else 1e-3)
     stop_time = stop_time if stop_time is not None else spec.stop_time
@@ -234,7 +292,7 @@ def run_scenario(name: str, step=None, stop_time=None, overrides=(), algorithm="
                 "decimation": decimation, "parameters": spec.parameters, "overrides": list(overrides),
                 "components": {k: str(v) for k, v in spec.components.items()}, "versions": versions(),
                 "wall_time_s": wall, "timing": sim.timing, "order": sim.order, "status": status,
-                "rows": None if results is None else len(results.time),
+                "rows": None if results is None else len(results.time), "fmus": fmus,
                 "error": str(error) if error else None}
         if results is not None:
             results.metadata = meta

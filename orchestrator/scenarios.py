@@ -19,10 +19,13 @@ from fmpy import read_model_description
 from fmus.registry import INSTANCES as COMPONENTS
 from plant import table1
 
-from .system import Connection, SystemSpec, pack_ssp, read_ssp, with_plant_copies, write_ssd
+from .overrides import with_plant_copies
+from .runs import FMU_KINDS
+from .ssp import pack_ssp, read_ssp, write_ssd
+from .system import Connection, SystemSpec
 
 __all__ = ["SSD_DIR", "Scenario", "SCENARIOS", "PAPER_STEP", "PRACTICAL_STEP", "connections_by_name", "system_spec",
-           "ssd_text", "write_ssds", "build_ssps", "load"]
+           "ssd_text", "write_ssds", "build_ssps", "FMU_KINDS", "ssp_folder", "load"]
 
 SSD_DIR = Path(__file__).resolve().parent / "ssd"
 
@@ -129,11 +132,24 @@ def build_ssps(fmu_dir: Path, out_dir: Path, names: Optional[Sequence[str]] = No
             for name in (SCENARIOS if names is None else names)}
 
 
-def load(name_or_path: str, ssp_dir: Path) -> SystemSpec:
-    """A shipped scenario by name (its packed .ssp in ssp_dir) or any .ssp file."""
-    path = Path(name_or_path)
+def ssp_folder(ssp_dir: Path, fmus: str = "pythonfmu") -> Path:
+    """Where the shipped scenarios' SSPs on the FMUs of kind `fmus` are: ssp_dir or ssp_dir/native."""
+    if fmus not in FMU_KINDS:
+        raise ValueError(f"fmus {fmus!r}: must be one of {', '.join(FMU_KINDS)}")
+    return Path(ssp_dir) / "native" if fmus == "native" else Path(ssp_dir)
+
+
+def load(name_or_path: str, ssp_dir: Path, fmus: str = "pythonfmu") -> SystemSpec:
+    """A shipped scenario by name (its packed .ssp in ssp_dir, or ssp_dir/native for
+    fmus="native") or any .ssp file (which carries its own FMUs: fmus must be the default)."""
+    path, folder = Path(name_or_path), ssp_folder(ssp_dir, fmus)
     if path.suffix != ".ssp":
         if name_or_path not in SCENARIOS:
             raise KeyError(f"unknown scenario {name_or_path!r}; shipped: {', '.join(SCENARIOS)}")
-        path = Path(ssp_dir) / f"{name_or_path}.ssp"
+        path = folder / f"{name_or_path}.ssp"
+        if fmus == "native" and not path.is_file():
+            raise FileNotFoundError(f"{path} not found: `spacerobot build` makes the native FMUs and SSPs "
+                                    f"(it needs a C compiler)")
+    elif fmus != "pythonfmu":
+        raise ValueError(f"fmus {fmus!r} with the .ssp file {name_or_path}: an .ssp file carries its own FMUs")
     return read_ssp(path)

@@ -131,7 +131,7 @@ def test_parameters_doc_is_up_to_date():
 
 
 def test_plant_value_binds_everywhere(ssp_dir):
-    """One place sets a plant parameter for the whole system (orchestrator/system.py): the
+    """One place sets a plant parameter for the whole system (orchestrator/overrides.py): the
     practical SSP binds the hub inertia to the plant and both controllers; `--set plant.X`
     sets every copy; a later `--set slow_controller.X` sets that copy alone."""
     spec = scenarios.load("practical_wAFA", ssp_dir)

@@ -1,6 +1,6 @@
 """Parameters are applied as given or refused, SSP files are read safely (issue 16, items 3, 5, 6).
 
-One typed check (orchestrator/system.py `check_value`) stands between every parameter value and
+One typed check (orchestrator/overrides.py `check_value`) stands between every parameter value and
 an FMU: `--set` of run, compare, stable-step and validate, a sweep spec, an SSP parameter
 binding. Real: a finite number; Integer: exactly an integer within 32 bits; Boolean: true,
 false, 1 or 0. The value stored (and recorded in a run's JSON) is the typed value the FMU gets.

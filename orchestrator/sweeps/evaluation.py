@@ -23,7 +23,7 @@ from ..master import CoSimulation, CoSimulationError
 from ..metrics import COORDS, FLEX, trajectory_metrics
 from ..monolithic import MonolithicConfig, simulate
 from ..stability import stable_step
-from ..system import apply_overrides
+from ..overrides import apply_overrides
 from .records import worker_code_version
 
 __all__ = ["RECORD", "COLUMNS", "STABLE_STEP_COLUMNS", "metric_columns", "empty_row", "evaluate", "use_ssp_folder"]

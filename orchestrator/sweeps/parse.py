@@ -9,9 +9,10 @@ from pathlib import Path
 from typing import Dict, Iterable, Mapping, Optional
 
 from .. import scenarios
+from ..errors import SystemSpecError
 from ..loop import parameter_kinds
 from ..master import ALGORITHMS
-from ..system import KIND_NAMES, SystemSpecError, check_value
+from ..overrides import KIND_NAMES, check_value
 from .spec import KINDS, SETTINGS, SPECIAL_KEYS, TABLES, TOP_KEYS, Distribution, KindRule, SweepSpec, SweepSpecError, \
     SettingsContext, is_number
 
@@ -127,7 +128,8 @@ def parse_spec(raw: Mapping, path: Optional[Path] = None) -> SweepSpec:
             raise SweepSpecError(f"{where}: {key}: not used by the {kind} kind")
     v = context.values.get
     spec = SweepSpec(path, kind, scenario, ssp_path, v("stop_time"), v("step"), v("algorithm"), v("window"),
-                     v("output_interval"), description=str(raw.get("description", "")), kinds=kinds)
+                     v("output_interval"), description=str(raw.get("description", "")), kinds=kinds,
+                     fmus=v("fmus") or "pythonfmu")
     check = _Checker(where, spec, rule)
     if spec.step is not None:
         check.value("top level", "step", "step", spec.step)
@@ -145,7 +147,7 @@ def parse_spec(raw: Mapping, path: Optional[Path] = None) -> SweepSpec:
 # ------------------------------------------------------------------------------ design tables
 class _Checker:
     """Reads the design tables into the spec: each key checked against the system's parameters
-    and the kind, each value typed by the one check of every override (system.py `check_value`)."""
+    and the kind, each value typed by the one check of every override (overrides.py `check_value`)."""
 
     def __init__(self, where: str, spec: SweepSpec, rule: KindRule):
         self.where, self.spec, self.rule, self.seen = where, spec, rule, {}

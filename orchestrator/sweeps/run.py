@@ -101,7 +101,8 @@ def resolve_ssp(spec: SweepSpec, build_dir: Path, build_fmus: bool) -> Optional[
     spec : SweepSpec
         The checked spec.
     build_dir : Path
-        The build folder: a shipped scenario's packed SSP is build_dir/ssp/<scenario>.ssp.
+        The build folder: a shipped scenario's packed SSP is build_dir/ssp/<scenario>.ssp
+        (build_dir/ssp/native/<scenario>.ssp with `fmus = "native"`).
     build_fmus : bool
         Build the FMUs and SSPs first (`spacerobot build`).
 
@@ -116,7 +117,8 @@ def resolve_ssp(spec: SweepSpec, build_dir: Path, build_fmus: bool) -> Optional[
         return spec.ssp_path
     if build_fmus:
         build(Path(build_dir), quiet=True)
-    path = Path(build_dir) / "ssp" / f"{spec.scenario}.ssp"
+    from .. import scenarios
+    path = scenarios.ssp_folder(Path(build_dir) / "ssp", spec.fmus) / f"{spec.scenario}.ssp"
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found (run `spacerobot build`, or sweep without --no-build)")
     return path

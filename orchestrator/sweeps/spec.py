@@ -14,6 +14,7 @@ from typing import Callable, Dict, List, Mapping, Optional, Tuple
 import numpy as np
 
 from ..master import ALGORITHMS
+from ..runs import FMU_KINDS
 from ..errors import SweepSpecError, SystemSpecError
 
 __all__ = ["SweepSpecError", "KindRule", "KINDS", "SETTINGS", "Distribution", "SweepSpec", "Point", "design", "spec_path",
@@ -33,12 +34,12 @@ class KindRule:
     ssp: bool = False
 
 
-KINDS = {"cosimulation": KindRule(("stop_time", "window", "step", "algorithm"), ssp=True),
+KINDS = {"cosimulation": KindRule(("stop_time", "window", "step", "algorithm", "fmus"), ssp=True),
          "monolithic": KindRule(("stop_time", "window", "output_interval")),
          "stable-step": KindRule(("algorithm",))}
 TABLES = ("set", "points", "grid", "random", "follow")          # the design tables, in the order they are read
 TOP_KEYS = ("description", "scenario", "kind", "stop_time", "step", "algorithm", "window", "output_interval",
-            "set", "grid", "random", "points", "follow")
+            "fmus", "set", "grid", "random", "points", "follow")
 SPECIAL_KEYS = {"step": "communication step", "algorithm": "master algorithm"}       # design keys of the master
 
 
@@ -86,6 +87,16 @@ def _algorithm(c: SettingsContext):
     return algorithm
 
 
+def _fmus(c: SettingsContext):
+    """Which FMUs a shipped scenario runs on: its SSP in build/ssp or in build/ssp/native."""
+    fmus = c.raw.get("fmus", "pythonfmu")
+    if fmus not in FMU_KINDS:
+        raise SweepSpecError(f"{c.where}: fmus = {fmus!r}: must be one of {', '.join(FMU_KINDS)}")
+    if fmus != "pythonfmu" and str(c.raw.get("scenario", "")).endswith(".ssp"):
+        raise SweepSpecError(f"{c.where}: fmus = {fmus!r}: an .ssp scenario carries its own FMUs")
+    return fmus
+
+
 # name -> its value from the spec or its default, in this order (a rule reads the earlier values)
 SETTINGS: Dict[str, Callable[[SettingsContext], object]] = {
     "stop_time": lambda c: c.number("stop_time") or c.default_stop,
@@ -93,6 +104,7 @@ SETTINGS: Dict[str, Callable[[SettingsContext], object]] = {
     "step": lambda c: c.number("step") or c.default_step,
     "output_interval": _output_interval,
     "algorithm": _algorithm,
+    "fmus": _fmus,
 }
 
 
@@ -141,6 +153,7 @@ class SweepSpec:
     seed: Optional[int] = None
     follow: Dict[str, str] = field(default_factory=dict)
     description: str = ""
+    fmus: str = "pythonfmu"                    # co-simulation of a shipped scenario: its SSP's FMUs
     kinds: Dict[str, Dict[str, str]] = field(default_factory=dict, repr=False)   # inst -> var -> kind
 
     @property

@@ -8,9 +8,10 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from ..errors import SystemSpecError
 from ..fmu import read_fmu
+from ..overrides import check_value
 from ..results import Results
-from ..system import SystemSpecError, check_value
 from .formatter import report_lines
 from .interface import compare_interface, interface
 from .references import Reference, load_reference
@@ -25,7 +26,7 @@ __all__ = ["OutputCheck", "Report", "parse_parameters", "substeps_for", "compare
 def parse_parameters(md, assignments: Sequence[str]) -> Dict[str, object]:
     """`name=value` strings -> {parameter: typed value}, checked against the model description
     (a ValueError naming an unknown name, a variable that is no parameter, a value that is not
-    of the parameter's type: the one check of every override, orchestrator/system.py
+    of the parameter's type: the one check of every override, orchestrator/overrides.py
     `check_value`)."""
     variables = {v.name: v for v in md.modelVariables}
     out = {}
@@ -154,7 +155,7 @@ def check(fmu, sets: Sequence[str] = (), step: Optional[float] = None, reference
     fmu : str or Path
         One of our FMUs (a model of fmus/registry.py).
     sets : sequence of str
-        `name=value` parameters (typed by orchestrator/system.py `check_value`).
+        `name=value` parameters (typed by orchestrator/overrides.py `check_value`).
     step : float, optional
         The communication step, s (default the reference's; it must divide it).
     reference_dir : Path, optional
