@@ -209,6 +209,7 @@ def test_write_ssp_gives_the_shipped_ssd_and_round_trips_changes(build_dir, ssp_
 
 
 # ------------------------------------------------------------------------------ analyses
+@pytest.mark.slow
 def test_metrics_stable_step_and_validate_are_the_commands(build_dir, shipped, fmu_dir, tmp_path):
     from orchestrator import report, stability
     res = shipped["gauss-seidel"]

@@ -143,6 +143,7 @@ def test_plant_value_binds_everywhere(ssp_dir):
     assert "zeta_chi" not in spec.parameters["fast_controller"]      # the controllers model no damping
 
 
+@pytest.mark.slow
 def test_cli_run_writes_csv_and_metadata(tmp_path):
     out = tmp_path / "out"
     build = tmp_path / "build"

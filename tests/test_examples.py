@@ -39,12 +39,14 @@ def test_every_example_is_tested():
     assert {p.name for p in EXAMPLES.glob("*.py")} == tested
 
 
+@pytest.mark.slow
 def test_paper_comparison(build_dir, tmp_path):
     out = run_example("paper_comparison.py", build_dir, tmp_path, "--stop-time", "0.2")
     assert "DSC-wAFA: max |e| over [0.0, 0.2] s" in out and "DSC-woAFA" in out
     assert (tmp_path / "paper_comparison.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_gain_study(build_dir, tmp_path):
     out = run_example("gain_study.py", build_dir, tmp_path, "--stop-time", "0.3", "--gains", "5", "20")
     lines = (tmp_path / "gain_study.csv").read_text().splitlines()
@@ -61,6 +63,7 @@ def test_step_and_change(build_dir, tmp_path):
     assert moved != kept, out
 
 
+@pytest.mark.slow
 def test_swap_fmu(build_dir, tmp_path):
     from plant import native
     if native.find_compiler() is None:
@@ -72,6 +75,7 @@ def test_swap_fmu(build_dir, tmp_path):
         assert float(diff) <= 1e-9 * float(span.rstrip(")")), out
 
 
+@pytest.mark.slow
 def test_export_ssp(build_dir, tmp_path):
     pytest.importorskip("libcosimpy", reason="libcosimpy not installed (pip install -e '.[external]')")
     out = run_example("export_ssp.py", build_dir, tmp_path, "--stop-time", "0.2")

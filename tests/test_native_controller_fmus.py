@@ -345,6 +345,7 @@ def test_c_host_with_an_empty_environment_runs_the_native_controller(built, c_ho
     assert np.array_equal(rows[:, 0], np.arange(101) * H)
 
 
+@pytest.mark.slow
 def test_c_host_clean_under_valgrind(built, c_host, tmp_path):
     if shutil.which("valgrind") is None:
         pytest.skip("valgrind not installed")
@@ -441,6 +442,7 @@ def test_fast_state_round_trip_with_rescheduling(fast):
         b.free()
 
 
+@pytest.mark.slow
 def test_fast_c_host_with_an_empty_environment_and_under_valgrind(fast, c_host, tmp_path):
     """env -i: the C host runs the native FastController (rescheduled every 10 ms, the state
     round trip included), exit 0, rows equal fmpy's of the native FMU and the pythonfmu FMU's to

@@ -552,6 +552,7 @@ def test_c_host_with_an_empty_environment_runs_each_native_fmu(built, c_host, tm
         assert np.array_equal(rows[:, 0], np.arange(101) * H)
 
 
+@pytest.mark.slow
 def test_c_host_clean_under_valgrind(built, c_host, tmp_path):
     if shutil.which("valgrind") is None:
         pytest.skip("valgrind not installed")

@@ -12,6 +12,9 @@ import zipfile
 import numpy as np
 import pytest
 
+# builds the pythonfmu and native FMUs through build() (~15-20 s): the full suite's
+pytestmark = pytest.mark.slow
+
 import orchestrator
 from orchestrator import runs, scenarios
 from plant import native

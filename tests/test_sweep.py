@@ -158,6 +158,7 @@ def test_bad_spec_is_one_clear_error(raw, message):
     assert message in str(info.value)
 
 
+@pytest.mark.slow
 def test_cli_reports_a_bad_spec_in_one_line(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text('scenario = "paper_wAFA"\n[grid]\n"actuator.b_r9" = [1.0]\n')
