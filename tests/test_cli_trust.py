@@ -441,6 +441,7 @@ def test_ctrl_c_in_compare_exits_130_without_a_report(build_dir, tmp_path):
     assert meta["status"] == "interrupted" and meta["error"].startswith("interrupted (Ctrl-C) at t=")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("delay", [0.3, 1.5, 3.0])
 def test_ctrl_c_at_a_few_times(build_dir, tmp_path, delay):
     """Start-up, loading/initialization and the loop, roughly (the machine's load moves them)."""

@@ -11,6 +11,8 @@ from plant import native
 
 from .native_loader import NATIVE, ROOT
 
+pytestmark = pytest.mark.slow      # compiles the C driver and runs it under valgrind
+
 SOURCES = [ROOT / "tests" / "c_native" / "driver.c"] + [NATIVE / f"{s}.c" for s in (
     "riccati", "lqr", "plant_setup", "eigen", "plant_checks", "rigid_fit", "slow_setup", "fast_setup",
     "controller_checks")] + \

@@ -316,6 +316,7 @@ def test_a_cosimulation_point_closes_its_energy_balance(client, build_dir):
     assert row["t_end"] == 2.0
 
 
+@pytest.mark.slow
 def test_monolithic_metrics_are_the_models(client):
     """The monolithic kind equals MonolithicResult's own max |e| over the window exactly, and its
     energy balance closes to the study's ~6e-6 J level (docs/chosen_values.md: every 20 s run;

@@ -430,6 +430,7 @@ def test_a_scheduler_that_is_not_dask_is_one_error_within_the_timeout(mode, mess
         service.close()
 
 
+@pytest.mark.slow
 def test_the_sweep_command_stops_at_a_garbage_service_within_its_default_timeout(tmp_path):
     service = FakeService("garbage")
     spec = tmp_path / "s.toml"
