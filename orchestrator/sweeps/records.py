@@ -8,19 +8,17 @@ a run, so it must not change with the Dask version."""
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
-import zipfile
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from ..provenance import REPO, archive_digest
 from .spec import Point, SweepSpec
 
 __all__ = ["REPO", "code_files", "code_version", "worker_code_version", "ssp_version", "make_task", "load_cached",
            "save"]
 
-REPO = Path(__file__).resolve().parents[2]
 _CODE_PACKAGES = ("plant", "controllers", "fmus", "orchestrator")
 _CODE_SUFFIXES = (".py", ".c", ".h", ".ssd")
 # Modules that cannot change a point's result: the command line, figures, external hosts, and of
@@ -61,22 +59,9 @@ def worker_code_version() -> str:
 
 
 def ssp_version(data: bytes) -> str:
-    """A hash of an SSP's content: every member (the FMUs' members recursively) as it is, zip
-    timestamps aside (a build is reproducible, fmus/build.py: a rebuild of the same sources
-    gives the same bytes, GUID included)."""
-    h = hashlib.sha256()
-
-    def visit(blob: bytes):
-        with zipfile.ZipFile(io.BytesIO(blob)) as zf:
-            for name in sorted(zf.namelist()):
-                content = zf.read(name)
-                h.update(name.encode() + b"\0")
-                if name.endswith(".fmu"):
-                    visit(content)
-                else:
-                    h.update(content)
-    visit(data)
-    return h.hexdigest()[:16]
+    """A hash of an SSP's content (orchestrator/provenance.py `archive_digest`: every member, the
+    FMUs' members recursively, zip timestamps aside)."""
+    return archive_digest(data)
 
 
 def make_task(spec: SweepSpec, point: Point, code: str, fmu: Optional[str], ssp_token: Optional[str]) -> dict:
