@@ -428,6 +428,9 @@ def test_a_crashing_worker_is_replaced_and_its_point_retried_once(client, tmp_pa
     each time, the plugin with it): a failed row, not cached; "once" (7) dies on the first attempt
     and succeeds on the retry. The duration of a set-point reference (profile 0) changes nothing
     of the stable step."""
+    # a worker holds only the point it runs: a death is counted against that point alone (with
+    # Dask's default 1.1 an innocent point queued on the dying worker failed too, one CI run in few)
+    assert client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.WORKER_SATURATION) == 1.0
     client.register_plugin(CrashWorkers(tmp_path, always=[6.0], once=[7.0]))
     try:
         s = spec_of(scenario="paper_wAFA", kind="stable-step",

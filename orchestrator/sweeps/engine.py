@@ -156,7 +156,12 @@ def connect(workers: Optional[int] = None, scheduler: Optional[str] = None, time
     """
     # Dask's statistical profiler samples each task's Python stack every 10 ms: 10 % of a
     # monolithic point's time here (benchmarks/bench_sweep.py). Off for our local workers.
+    # worker-saturation 1.0: a worker holds only the points it is running (Dask's default 1.1 lets
+    # a one-thread worker hold a second one), so a point that kills its worker process takes no
+    # queued innocent point with it: the scheduler counts a death against every point the worker
+    # held, and an innocent point held twice by a dying worker would fail as KilledWorker.
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                          "distributed.scheduler.worker-saturation": 1.0,
                           "distributed.worker.profile.enabled": False}):
         if scheduler:
             probe_scheduler(scheduler, parse_timedelta(timeout, default="seconds"))
