@@ -10,16 +10,24 @@ Ecos (PyPI `ecospy`, the `external` extra): its binaries need libtbb.so.12, whic
 not declare; the `tbb` wheel provides it in <prefix>/lib. `import_ecospy()` loads it before
 ecospy (RTLD_GLOBAL, found through the tbb distribution's own file list, so it works for
 venv, --user and system installs alike); `ecos_command()` is the `ecos` command-line tool with
-the environment it needs (the wheel ships it without the execute bit).
+the environment it needs (the wheel ships it without the execute bit); `spacerobot ecos ARGS`
+runs it so. Ecos unpacks every SSP it loads into `$TMPDIR/ecos_ssp_<uuid>` (4.7 MB for ours) and
+never removes it, nor the `ecos_<model>_<uuid>` folder of an FMU when it crashes: both entry
+points give Ecos a private TMPDIR (`ecos_tempdir()`) that is removed when the process exits.
 """
 from __future__ import annotations
 
+import argparse
+import atexit
 import ctypes
 import importlib.util
 import os
+import shutil
 import stat
+import subprocess
 import sys
 import sysconfig
+import tempfile
 from importlib.metadata import PackageNotFoundError, distribution
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
@@ -63,8 +71,25 @@ def tbb_library() -> Optional[Path]:
     return None
 
 
+_ECOS_TMP: Optional[Path] = None
+
+
+def ecos_tempdir() -> Path:
+    """A private temporary folder for what Ecos unpacks (module docstring), made once per
+    process and removed with everything in it when the process exits."""
+    global _ECOS_TMP
+    if _ECOS_TMP is None or not _ECOS_TMP.is_dir():
+        _ECOS_TMP = Path(tempfile.mkdtemp(prefix="spacerobot-ecos-"))
+        atexit.register(shutil.rmtree, _ECOS_TMP, True)
+    return _ECOS_TMP
+
+
 def import_ecospy():
-    """ecospy, with libtbb loaded first; ImportError saying what is missing otherwise."""
+    """ecospy, with libtbb loaded first; ImportError saying what is missing otherwise. Sets
+    TMPDIR of this process to `ecos_tempdir()` (Python's own `tempfile` keeps the folder it
+    had already chosen), so that what Ecos unpacks is removed at exit."""
+    tempfile.gettempdir()           # fixed before TMPDIR changes: tempfile users are not affected
+    os.environ["TMPDIR"] = str(ecos_tempdir())
     lib = tbb_library()
     if lib is not None:
         ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL)
@@ -93,7 +118,22 @@ def ecos_command() -> Tuple[List[str], Dict[str, str]]:
     lib = tbb_library()
     if lib is not None:
         env["LD_LIBRARY_PATH"] = str(lib.parent)
+    env["TMPDIR"] = str(ecos_tempdir())
     return [str(exe)], env
+
+
+def run_ecos(args: List[str]) -> int:
+    """`spacerobot ecos ARGS`: the `ecos` tool with ARGS in the environment it needs (this
+    process's, plus ecos_command()'s); its exit status, and one line when it dies by a signal."""
+    try:
+        argv, env = ecos_command()
+    except ImportError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    rc = subprocess.run(argv + list(args), env=dict(os.environ, **env)).returncode
+    if rc < 0:
+        print(f"error: ecos died with signal {-rc}", file=sys.stderr)
+        return 128 - rc
+    return rc
 
 
 def shell_assignments() -> str:
@@ -111,6 +151,10 @@ def shell_assignments() -> str:
 def register(subparsers):
     p = subparsers.add_parser("host-env", help="the environment a non-Python host needs for the FMUs")
     p.set_defaults(func=lambda args: print(shell_assignments()))
+    p = subparsers.add_parser("ecos", help="the ecos tool (ecospy) in the environment it needs: spacerobot ecos simulate ...",
+                              add_help=False)
+    p.add_argument("ecos_args", nargs=argparse.REMAINDER, help="passed to ecos unchanged")
+    p.set_defaults(func=lambda args: sys.exit(run_ecos(args.ecos_args)))
 
 
 def fmpy_parameter_set(ssp_path):
