@@ -5,7 +5,9 @@
 
 #include <math.h>
 
-#if defined(_WIN32)
+/* (a native FMU's DLL defines it empty: it exports the FMI functions only, fmus/native_windows.py) */
+#if defined(SR_EXPORT)
+#elif defined(_WIN32)
 #define SR_EXPORT __declspec(dllexport)
 #else
 #define SR_EXPORT __attribute__((visibility("default")))

@@ -22,3 +22,24 @@ if ! .venv/bin/python -m pip install --quiet -e ".[test,external]"; then
     echo "note: the external-host extra (libcosimpy, ecospy) could not be installed here; installing without it (its tests skip)" >&2
     .venv/bin/python -m pip install --quiet -e ".[test]"
 fi
+
+# The native FMUs' Windows binaries and their tests under Wine (docs/hosts.md): the mingw-w64
+# cross compiler and wine64 (Debian packages; wine64 lives in /usr/lib/wine). Installed where
+# apt-get and root are available (about a minute); elsewhere a note (CI: an error), and the
+# build makes no Windows binaries, their tests skip.
+win_missing=()
+command -v x86_64-w64-mingw32-gcc >/dev/null 2>&1 || win_missing+=(gcc-mingw-w64-x86-64)
+command -v wine64 >/dev/null 2>&1 || command -v wine >/dev/null 2>&1 || [ -x /usr/lib/wine/wine64 ] \
+    || win_missing+=(wine64)
+if [ ${#win_missing[@]} -gt 0 ]; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
+        && apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+            "${win_missing[@]}" >/dev/null; then
+        echo "note: installed ${win_missing[*]} (the native FMUs' Windows binaries, tested under Wine)" >&2
+    elif [ "$REQUIRE_ALL" = 1 ]; then
+        echo "error: missing ${win_missing[*]} (Windows binaries and their Wine tests), which CI requires; not root, no apt-get, or apt-get failed" >&2
+        exit 1
+    else
+        echo "note: ${win_missing[*]} not installed (not root, or no apt-get): the native FMUs get no Windows binaries and their tests skip" >&2
+    fi
+fi

@@ -8,7 +8,8 @@
  * deserialized into a new one, set and replayed again; both replays must equal the first run
  * bitwise (exit 1 naming the step otherwise); the states freed with fmi2FreeFMUstate.
  *
- * FMU_DIR   the extracted FMU (binaries/linux64/MODEL_ID.so, resources/)
+ * FMU_DIR   the extracted FMU (binaries/linux64/MODEL_ID.so, resources/; cross-compiled for
+ *           Windows, tests/c_host_win/: binaries/win64/MODEL_ID.dll)
  * PARAMS    "vr=value,vr=value" Real parameters set in initialization mode ("" for none); an
  *           item "ivr=value" is an Integer parameter (fmi2SetInteger)
  * INPUTS    "vr=value,..." Real inputs set before every doStep (held)
@@ -141,7 +142,11 @@ int main(int argc, char **argv)
         return 1;
     }
     char path[4096], resources[4096];
+#ifdef _WIN32     /* cross-compiled, run under Wine: tests/c_host_win/ */
+    snprintf(path, sizeof path, "%s/binaries/win64/%s.dll", dir, model);
+#else
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, model);
+#endif
     snprintf(resources, sizeof resources, "file://%s/resources", dir);
     void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!lib) {
