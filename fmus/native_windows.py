@@ -44,7 +44,10 @@ CROSS_CC = "x86_64-w64-mingw32-gcc"
 ENV_CC = "SPACEROBOT_MINGW_CC"              # another cross compiler (name or path); "" or "none": none
 PLATFORMS = {"2.0": "win64", "3.0": "x86_64-windows"}
 DROPPED = ("-fPIC",)                        # and any -Wl,--version-script=
-ADDED = ("-DSR_EXPORT=", "-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-Wl,--no-insert-timestamp")
+# --disable-auto-image-base: ld otherwise picks the image base from the output's path (a temporary
+# folder), so two builds differed (the DLL is relocatable: Windows' ASLR moves it anyway)
+ADDED = ("-DSR_EXPORT=", "-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-Wl,--no-insert-timestamp",
+         "-Wl,--disable-auto-image-base")
 # what the compiler links into every DLL (their digests are part of the key)
 _LINKED = ("cc1", "libgcc.a", "libmingwex.a", "libmsvcrt.a", "libm.a", "dllcrt2.o")
 NO_WINDOWS = "the native FMUs carry no Windows binaries (binaries/win64, binaries/x86_64-windows)"

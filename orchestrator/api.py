@@ -160,9 +160,10 @@ def simulate(system: System, *, step: Optional[float] = None, stop_time: Optiona
         Progress lines on stderr.
     check_stability : bool
         For a shipped scenario by name, warn on stderr when `step` is beyond its stable step.
-    fmus : {"pythonfmu", "native"}
+    fmus : {"pythonfmu", "native", "fmi3"}
         For a shipped scenario by name, its SSP on the pythonfmu FMUs (default) or on the native C
-        FMUs (build_dir/ssp/native, made by the build when a C compiler is found).
+        FMUs, FMI 2.0 (build_dir/ssp/native) or FMI 3.0 (build_dir/ssp/fmi3), made by the build
+        when a C compiler is found.
 
     Returns
     -------

@@ -121,7 +121,8 @@ def cmd_run(args):
 
 def cmd_compare(args):
     check_timing(args.step, args.stop_time)
-    variants = ("wAFA", "woAFA")
+    from .report import ALL_VARIANTS    # wAFA, woAFA and wAFA_robust (the robust term: ours, not the paper's)
+    variants = ALL_VARIANTS
     out = prepare_output(Path(args.out) / args.family, [f"{args.family}_{v}" for v in variants])
     _PREPARED.append(out)
     for name in ("report.md", "metrics.json"):     # an earlier comparison's report: not this one's
@@ -221,7 +222,8 @@ def _main(argv=None):
         p.add_argument("--algorithm", choices=ALGORITHMS, default="gauss-seidel")
         p.add_argument("--no-build", action="store_true", help="use the FMUs/SSPs already in --build-dir")
         p.add_argument("--fmus", choices=FMU_KINDS, default="pythonfmu",
-                       help="the pythonfmu FMUs (default) or the native C ones (build/ssp/native)")
+                       help="the pythonfmu FMUs (default) or the native C ones, FMI 2.0 (build/ssp/native) "
+                            "or FMI 3.0 (build/ssp/fmi3)")
         p.add_argument("--quiet", action="store_true", help="no progress indication")
 
     p = sub.add_parser("run", help="run one scenario (shipped name or .ssp file)")
@@ -232,7 +234,8 @@ def _main(argv=None):
     p.add_argument("--out", default="out/run")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("compare", help="DSC-wAFA vs DSC-woAFA: CSVs, figures, report")
+    p = sub.add_parser("compare", help="DSC-wAFA vs DSC-woAFA (and DSC-wAFA with the robust term, not the "
+                                       "paper's): CSVs, figures, report")
     p.add_argument("--family", choices=("paper", "practical"), default="paper")
     sim_options(p)
     p.add_argument("--out", default="out")

@@ -1,4 +1,5 @@
-"""The one FMU driver: one FMI 2.0 co-simulation FMU instance through fmpy's FMU2Slave.
+"""The one FMU driver: one FMI 2.0 or FMI 3.0 co-simulation FMU instance through fmpy's FMU2Slave
+or FMU3Slave.
 
 Every caller drives FMUs through `Fmu`: the master (orchestrator/master.py), the validation
 (orchestrator/validation/run.py), the tests (tests/fmu_runner.py) and benchmarks/bench.py.
@@ -16,6 +17,14 @@ Every caller drives FMUs through `Fmu`: the master (orchestrator/master.py), the
       .set / .get               Real values by name
       .free()                   fmi2Terminate (not after Fatal), fmi2FreeInstance, unzip removed
     Fmu.messages                what the FMU logged, (status, text); `errors`, `warnings`
+
+FMI 3.0 (the native FMUs of build/fmus/fmi3): the same calls. What differs is kept here:
+`fmi` ("2.0", "3.0"), `call(name)` the standard's function name for messages ("fmi3DoStep"),
+`getter`/`setter` by the model description's type (Real / Float64, Integer / Int32, Boolean),
+`get_state`/`set_state`/`free_state`, and the raw hot-loop functions `raw_set_real`,
+`raw_get_real`, `raw_do_step` with the FMI 2.0 arguments (component, vr, n, double*) and
+(component, t, h, noSetFMUStatePriorToCurrentPoint) for both standards (for FMI 2.0 the ctypes
+functions themselves, also as fmi2SetReal, fmi2GetReal, fmi2DoStep).
 """
 from __future__ import annotations
 
@@ -30,15 +39,22 @@ import numpy as np
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
 from fmpy.simulation import apply_start_values
 
 __all__ = ["STATUS", "Fmu", "read_fmu", "vr_array", "double_pointer"]
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+FMI_VERSIONS = ("2.0", "3.0")
+# the fmpy getter/setter suffix of each model-description type (FMI 2.0 and FMI 3.0 names)
+_ACCESSOR = {"2.0": {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean",
+                     "String": "String"},
+             "3.0": {"Float64": "Float64", "Int32": "Int32", "Enumeration": "Int64", "Boolean": "Boolean",
+                     "String": "String"}}
 
 
 def read_fmu(path) -> object:
-    """fmpy's model description of an FMI 2.0 co-simulation FMU.
+    """fmpy's model description of an FMI 2.0 or 3.0 co-simulation FMU.
 
     Parameters
     ----------
@@ -55,7 +71,7 @@ def read_fmu(path) -> object:
     FileNotFoundError
         No such file.
     ValueError
-        Not an FMU, or not an FMI 2.0 co-simulation FMU (naming the file).
+        Not an FMU, or not an FMI 2.0 or 3.0 co-simulation FMU (naming the file).
     """
     path = Path(path)
     if not path.is_file():
@@ -66,9 +82,9 @@ def read_fmu(path) -> object:
         md = read_model_description(str(path))
     except Exception as exc:
         raise ValueError(f"{path}: not an FMU ({type(exc).__name__}: {exc})") from None
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
+    if md.fmiVersion not in FMI_VERSIONS or md.coSimulation is None:
         raise ValueError(f"{path}: an FMI {md.fmiVersion} FMU without co-simulation: "
-                         "only FMI 2.0 co-simulation FMUs can be validated")
+                         "only FMI 2.0 and 3.0 co-simulation FMUs can be validated")
     return md
 
 
@@ -83,8 +99,8 @@ def double_pointer(array: np.ndarray, offset: int = 0):
 
 
 class Fmu:
-    """One instance of the FMU at `path` on fmpy's FMU2Slave, the FMU driver of the master, the
-    validation, the tests and the benchmark.
+    """One instance of the FMU at `path` on fmpy's FMU2Slave (FMI 2.0) or FMU3Slave (FMI 3.0), the
+    FMU driver of the master, the validation, the tests and the benchmark.
 
     Parameters
     ----------
@@ -113,6 +129,9 @@ class Fmu:
         self.inputs = [v.name for v in variables if v.causality == "input"]
         self.outputs = [v.name for v in variables if v.causality == "output"]
         self.feedthrough = any(u.dependencies for u in self.md.outputs)
+        self.fmi = self.md.fmiVersion
+        if self.fmi not in FMI_VERSIONS:
+            raise ValueError(f"{path}: an FMI {self.fmi} FMU: only FMI 2.0 and 3.0 co-simulation FMUs can be driven")
         self.messages: List[Tuple[int, str]] = []
         self.n_errors = 0
         self.echo, self.keep = echo, keep
@@ -121,8 +140,9 @@ class Fmu:
         self.own_unzip = unzip is None
         self.unzip = extract(self.path) if unzip is None else unzip
         try:
-            self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                                   modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+            slave = FMU2Slave if self.fmi == "2.0" else FMU3Slave
+            self.slave = slave(guid=self.md.guid, unzipDirectory=self.unzip,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         except BaseException:
             self._remove_unzip()
             raise
@@ -133,6 +153,10 @@ class Fmu:
         self._callbacks = callbacks
 
     # ------------------------------------------------------------------ logging
+    def _log3(self, env, status, category, message):
+        """FMI 3.0's logger (no instance name: our FMUs' messages start with it)."""
+        self._log(env, None, status, category, message)
+
     def _log(self, env, instance, status, category, message):
         text = message.decode(errors="replace") if message else ""
         self.messages.append((status, text))
@@ -141,7 +165,7 @@ class Fmu:
         if status >= 2:
             self.n_errors += 1
         if status >= 1 and self.echo:
-            who = instance.decode(errors="replace") if instance else "?"
+            who = instance.decode(errors="replace") if instance else self.name
             print(f"[{STATUS.get(status, status)}] {who}: {text}", file=sys.stderr)
 
     def errors(self) -> List[str]:
@@ -159,8 +183,35 @@ class Fmu:
         return ""
 
     # ------------------------------------------------------------------ life cycle
+    def call(self, name: str) -> str:
+        """The standard's name of an FMI function (given in FMI 2.0 terms), for messages:
+        call("DoStep") -> "fmi2DoStep" / "fmi3DoStep", call("GetReal") -> "fmi3GetFloat64"."""
+        if self.fmi == "2.0":
+            return "fmi2" + name
+        return "fmi3" + name.replace("Real", "Float64").replace("Integer", "Int32").replace("FMUstate", "FMUState")
+
+    def getter(self, type_: str):
+        """fmpy's getter of the model-description type `type_` (getReal, getFloat64, ...)."""
+        return getattr(self.slave, "get" + _ACCESSOR[self.fmi][type_])
+
+    def setter(self, type_: str):
+        return getattr(self.slave, "set" + _ACCESSOR[self.fmi][type_])
+
+    def get_state(self):
+        """A new FMU state of the instance (fmi2GetFMUstate / fmi3GetFMUState)."""
+        return self.slave.getFMUstate() if self.fmi == "2.0" else self.slave.getFMUState()
+
+    def set_state(self, state):
+        return self.slave.setFMUstate(state) if self.fmi == "2.0" else self.slave.setFMUState(state)
+
+    def free_state(self, state):
+        return self.slave.freeFMUstate(state) if self.fmi == "2.0" else self.slave.freeFMUState(state)
+
     def instantiate(self) -> "Fmu":
-        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+        if self.fmi == "2.0":
+            self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+        else:
+            self.slave.instantiate(loggingOn=True, logMessage=self._log3)
         self.instantiated = True
         # ask for the status categories (warnings and errors, which name the variable and
         # time), not for chatter
@@ -168,13 +219,26 @@ class Fmu:
         if categories:
             self.slave.setDebugLogging(True, categories)
         f = self.slave._functions
-        self.fmi2SetReal, self.fmi2GetReal, self.fmi2DoStep = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
         self.component = self.slave.component
+        if self.fmi == "2.0":
+            self.fmi2SetReal, self.fmi2GetReal, self.fmi2DoStep = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
+            self.raw_set_real, self.raw_get_real, self.raw_do_step = self.fmi2SetReal, self.fmi2GetReal, self.fmi2DoStep
+        else:       # the FMI 2.0 arguments onto fmi3SetFloat64 / GetFloat64 / DoStep (nValues = n; out arguments kept)
+            set64, get64, step = f["fmi3SetFloat64"], f["fmi3GetFloat64"], f["fmi3DoStep"]
+            flags = [fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()]
+            refs = [ctypes.byref(x) for x in flags]
+            self._step_out = flags, refs
+            self.raw_set_real = lambda c, vr, n, values: set64(c, vr, n, values, n)
+            self.raw_get_real = lambda c, vr, n, values: get64(c, vr, n, values, n)
+            self.raw_do_step = lambda c, t, h, no_set: step(c, t, h, no_set, *refs)
         return self
 
     def enter_initialization(self, start_time: float = 0.0):
-        self.slave.setupExperiment(startTime=start_time)
-        self.slave.enterInitializationMode()
+        if self.fmi == "2.0":
+            self.slave.setupExperiment(startTime=start_time)
+            self.slave.enterInitializationMode()
+        else:
+            self.slave.enterInitializationMode(startTime=start_time)
 
     def set_parameters(self, values: Mapping[str, object]):
         """Set variables by name, each with its type's setter (Real, Integer, Boolean,
@@ -204,11 +268,14 @@ class Fmu:
         self.slave.exitInitializationMode()
 
     def set(self, names: Iterable[str], values: Iterable[float]):
-        self.slave.setReal([self.vr[n] for n in names], [float(v) for v in values])
+        vrs = [self.vr[n] for n in names]
+        values = [float(v) for v in values]
+        self.slave.setReal(vrs, values) if self.fmi == "2.0" else self.slave.setFloat64(vrs, values)
 
     def get(self, names: Optional[Iterable[str]] = None) -> np.ndarray:
-        """Real values by name (default: every output)."""
-        return np.array(self.slave.getReal([self.vr[n] for n in (self.outputs if names is None else names)]))
+        """Real (Float64) values by name (default: every output)."""
+        vrs = [self.vr[n] for n in (self.outputs if names is None else names)]
+        return np.array(self.slave.getReal(vrs) if self.fmi == "2.0" else self.slave.getFloat64(vrs))
 
     def free(self) -> Optional[Exception]:
         """fmi2Terminate (unless after fmi2Fatal), then fmi2FreeInstance, always (the library

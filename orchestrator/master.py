@@ -53,7 +53,7 @@ from .session import Session, SessionState   # SessionState re-exported: its old
 from .system import SystemSpec, SystemSpecError
 
 __all__ = ["ALGORITHMS", "CoSimulation", "CoSimulationError", "ConfigurationError", "FmuCallError", "Interrupted",
-           "Session", "SessionState", "check_timing", "deferred_sigint", "execution_order"]
+           "Session", "SessionState", "check_timing", "deferred_sigint", "execution_order", "whole_steps"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -89,6 +89,13 @@ def check_timing(step=None, stop_time=None, start_time: float = 0.0):
         if not ok:
             raise ConfigurationError(f"stop_time={stop_time!r}: must be a finite number > the start time "
                                      f"{start_time!r} (s)")
+
+
+def whole_steps(span: float, step: float) -> Optional[int]:
+    """How many steps of `step` make `span` (s): a whole number >= 1 to 1e-9 relative, else None."""
+    n = span / step
+    k = int(round(n))
+    return k if k >= 1 and abs(n - k) <= 1e-9 * max(1.0, n) else None
 
 
 def execution_order(spec: SystemSpec, instances: Dict[str, Fmu]) -> List[str]:
@@ -234,11 +241,10 @@ class CoSimulation:
         if algorithm not in ALGORITHMS:
             raise ConfigurationError(f"algorithm={algorithm!r}: must be one of {ALGORITHMS}")
         check_timing(step, stop_time, start_time)
-        n = (stop_time - start_time) / step
-        self.n_steps = int(round(n))
-        if self.n_steps < 1 or abs(n - self.n_steps) > 1e-9 * max(1.0, n):
+        self.n_steps = whole_steps(stop_time - start_time, step)
+        if self.n_steps is None:
             raise ConfigurationError(f"step {step!r} does not divide the time span [{start_time}, {stop_time}] "
-                                     f"({n:.6g} steps): choose a step that does")
+                                     f"({(stop_time - start_time) / step:.6g} steps): choose a step that does")
         if int(decimation) < 1:
             raise ConfigurationError(f"decimation={decimation!r}: must be >= 1")
         self.spec, self.step, self.start_time, self.stop_time = spec, float(step), float(start_time), float(stop_time)
@@ -365,12 +371,13 @@ class CoSimulation:
                 status = getattr(exc, "status", None)
                 instances[n].fatal = status == 4   # then only fmi2FreeInstance
                 raise FmuCallError(f"{n}: initialization failed: {instances[n].last_error() or exc}", instance=n,
-                                   function="fmi2ExitInitializationMode", status=status,
+                                   function=instances[n].call("ExitInitializationMode"), status=status,
                                    time=self.start_time) from None
             if instances[n].n_errors > errors:
                 # our FMUs refuse invalid parameters by an error log (pythonfmu could only say fmi2Fatal)
                 raise FmuCallError(f"{n}: initialization failed: {instances[n].last_error()}", instance=n,
-                                   function="fmi2ExitInitializationMode", status=3, time=self.start_time)
+                                   function=instances[n].call("ExitInitializationMode"), status=3,
+                                   time=self.start_time)
 
     # ------------------------------------------------------------------ the loop
     def _loop(self, layout: _Layout, wall0: float, k_from: int = 0, k_to: Optional[int] = None,
@@ -415,9 +422,9 @@ class CoSimulation:
                                       f"{n_steps}); the results up to there are kept", time=t)
                 t1 = _time.perf_counter()
                 for x in io:
-                    status = x.inst.fmi2DoStep(x.inst.component, t, h, 1)
+                    status = x.inst.raw_do_step(x.inst.component, t, h, 1)
                     if status > 1:
-                        raise _CallFailed(x.inst, "fmi2DoStep", status)
+                        raise _CallFailed(x.inst, x.inst.call("DoStep"), status)
                 t_exchange += t1 - t0
                 t_step += _time.perf_counter() - t1
                 if self.progress and (k + 1) / n_steps >= next_report:
@@ -439,7 +446,7 @@ class CoSimulation:
 def _free(inst: Fmu):
     failure = inst.free()
     if failure is not None:
-        print(f"note: {inst.name}: fmi2Terminate failed ({failure})", file=sys.stderr)
+        print(f"note: {inst.name}: {inst.call('Terminate')} failed ({failure})", file=sys.stderr)
 
 
 class _CallFailed(Exception):
@@ -449,18 +456,18 @@ class _CallFailed(Exception):
 
 def _set_inputs(x: _Io, values: np.ndarray):
     np.take(values, x.sources, out=x.in_buf)
-    status = x.inst.fmi2SetReal(x.inst.component, x.in_vr, x.n_in, x.in_ptr)
+    status = x.inst.raw_set_real(x.inst.component, x.in_vr, x.n_in, x.in_ptr)
     if status > 1:
-        raise _CallFailed(x.inst, "fmi2SetReal", status)
+        raise _CallFailed(x.inst, x.inst.call("SetReal"), status)
 
 
 def _get_outputs(x: _Io, recording: bool):
     """One fmi2GetReal: the exchanged and (at recording steps) the record-only outputs."""
     n = x.n_out + x.n_rec if recording else x.n_out
     if n:
-        status = x.inst.fmi2GetReal(x.inst.component, x.out_vr, n, x.out_ptr)
+        status = x.inst.raw_get_real(x.inst.component, x.out_vr, n, x.out_ptr)
         if status > 1:
-            raise _CallFailed(x.inst, "fmi2GetReal", status)
+            raise _CallFailed(x.inst, x.inst.call("GetReal"), status)
 
 
 def _exchange_gauss_seidel(io: Sequence[_Io], values: np.ndarray, recording: bool):

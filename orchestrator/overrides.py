@@ -38,8 +38,8 @@ _BOOLEAN_TEXT = {"true": True, "false": False, "1": True, "0": False}
 
 
 def _kind(kind: str) -> str:
-    k = str(kind).lower()
-    return "integer" if k == "enumeration" else k
+    k = str(kind).lower()       # (FMI 3.0's Float64 and Int32 are FMI 2.0's Real and Integer)
+    return {"enumeration": "integer", "float64": "real", "int32": "integer"}.get(k, k)
 
 
 def _shown(value) -> str:

@@ -32,9 +32,11 @@ __all__ = ["BUILD", "FMU_KINDS", "OutputError", "RESULT_SUFFIXES", "build", "sta
            "write_atomic", "default_decimation", "run_scenario"]
 
 BUILD = Path("build")
-# which FMUs a shipped scenario's SSP packs: the pythonfmu ones (build/ssp) or the native C ones
-# (build/ssp/native, fmus/native_build.py); the same SSD in both
-FMU_KINDS = ("pythonfmu", "native")
+# which FMUs a shipped scenario's SSP packs: the pythonfmu ones (build/ssp) or the native C ones,
+# FMI 2.0 (build/ssp/native) or FMI 3.0 (build/ssp/fmi3; fmus/native_build.py); the same SSD in all
+FMU_KINDS = ("pythonfmu", "native", "fmi3")
+# the native kinds: (folder under build/fmus and build/ssp, FMI version)
+NATIVE_KINDS = (("native", "2.0"), ("fmi3", "3.0"))
 
 
 def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = True,
@@ -100,37 +102,54 @@ def build(build_dir: Path = BUILD, quiet: bool = False, compile_kernels: bool = 
 
 
 def _build_native(fmu_dir: Path, ssp_dir: Path, ssds: dict, compile_kernels: bool, force: bool, quiet: bool) -> None:
-    """The native FMUs (fmus/native_build.py) -> fmu_dir/native from the pythonfmu FMUs' model
-    descriptions, and the same SSDs packed with them -> ssp_dir/native; cached as build() does
-    (an FMU's key: its GUID, fmus/native_build.py `input_key`; an SSP's: its SSD and those keys).
-    Without a C compiler (or with --no-compile): one note line, and nothing built. One line on
-    stderr says what was done."""
-    from fmus import native_build
+    """The native FMUs (fmus/native_build.py) -> fmu_dir/native (FMI 2.0) and fmu_dir/fmi3 (FMI
+    3.0) from the pythonfmu FMUs' model descriptions, and the same SSDs packed with them ->
+    ssp_dir/native and ssp_dir/fmi3 (NATIVE_KINDS); cached as build() does
+    (an FMU's key: its GUID and validation kit, fmus/native_build.py `input_key`; an SSP's: its SSD
+    and those keys). Each native FMU carries its pythonfmu FMU's validation kit and must pass it.
+    Without a C compiler (or with --no-compile): one note line, and nothing built. One line per
+    kind on stderr says what was done."""
     from plant import native
-    from . import scenarios
     cc = native.find_compiler() if compile_kernels else None
     if cc is None:
         why = "--no-compile" if not compile_kernels else "no C compiler found (set CC, or install cc/gcc/clang)"
         print(f"note: {why}: no native FMUs built", file=sys.stderr)
         return
+    for folder, fmi in NATIVE_KINDS:
+        if not _build_native_kind(fmu_dir, ssp_dir, ssds, cc, force, quiet, folder, fmi):
+            return
+
+
+def _build_native_kind(fmu_dir: Path, ssp_dir: Path, ssds: dict, cc: str, force: bool, quiet: bool,
+                       folder: str, fmi: str) -> bool:
+    """The native FMUs in standard `fmi` -> fmu_dir/<folder>, their SSPs -> ssp_dir/<folder>
+    (`_build_native`); False when interrupted."""
+    from fmus import native_build
+    from . import scenarios
     t0 = time.perf_counter()
-    nat_dir, nat_ssp = fmu_dir / "native", ssp_dir / "native"
-    keys = {f"{m}.fmu": native_build.input_key(m, fmu_dir / f"{m}.fmu", cc) for m in native_build.MODELS}
+    what = "native" if fmi == "2.0" else f"FMI {fmi}"
+    nat_dir, nat_ssp = fmu_dir / folder, ssp_dir / folder
+    keys = {f"{m}.fmu": native_build.input_key(m, fmu_dir / f"{m}.fmu", cc, fmi) for m in native_build.MODELS}
     manifest = build_cache.Manifest(nat_dir)
     stale = [n for n, k in keys.items() if force or not manifest.fresh(n, k)]
     done = []
     if stale:
         with deferred_sigint() as interrupt:
             try:
-                native_build.build_native(nat_dir, [Path(n).stem for n in stale], pythonfmu_dir=fmu_dir, cc=cc)
+                native_build.build_native(nat_dir, [Path(n).stem for n in stale], pythonfmu_dir=fmu_dir, cc=cc, fmi=fmi)
             except native_build.NativeBuildError as exc:
-                raise SystemExit(f"error: native FMUs: {exc}") from None
+                raise SystemExit(f"error: {what} FMUs: {exc}") from None
+            for name in stale:          # the references copied from the pythonfmu FMU (none: built without)
+                if not interrupt.requested and native_build.kit_members(nat_dir / name):
+                    report = validation.validate(nat_dir / name, out=None)
+                    if not report.passed:
+                        raise SystemExit(f"error: {what} FMUs: {name} fails its reference:\n" + "\n".join(report.lines))
             if interrupt.requested:
-                return
+                return False
             for name in stale:
                 manifest.record(name, keys[name])
             manifest.save()
-        done.append(f"{len(stale)} native FMUs built")
+        done.append(f"{len(stale)} {what} FMUs built")
     ssp_keys = {name: build_cache.digest(ssd, keys) for name, ssd in ssds.items()}
     ssp_manifest = build_cache.Manifest(nat_ssp)
     stale_ssp = [n for n, k in ssp_keys.items() if force or not ssp_manifest.fresh(n, k)]
@@ -139,14 +158,15 @@ def _build_native(fmu_dir: Path, ssp_dir: Path, ssds: dict, compile_kernels: boo
         for name in stale_ssp:
             ssp_manifest.record(name, ssp_keys[name])
         ssp_manifest.save()
-        done.append(f"{len(stale_ssp)} native SSPs packed")
+        done.append(f"{len(stale_ssp)} {what} SSPs packed")
         if not quiet:
             for p in ssps.values():
                 print(f"packed {p}")
-    fresh = [f"{len(keys)} native FMUs"] if not stale else []
-    fresh += [f"{len(ssp_keys)} native SSPs"] if not stale_ssp else []
+    fresh = [f"{len(keys)} {what} FMUs"] if not stale else []
+    fresh += [f"{len(ssp_keys)} {what} SSPs"] if not stale_ssp else []
     line = "; ".join(done + ([" and ".join(fresh) + " up to date"] if fresh else []))
     print(f"{nat_dir}/: {line}" + (f" ({time.perf_counter() - t0:.1f} s)" if done else ""), file=sys.stderr)
+    return True
 
 
 def stability_warning(name: str, step: float, algorithm: str, overrides: Sequence[str]) -> Optional[str]:

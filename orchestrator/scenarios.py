@@ -1,5 +1,6 @@
 """The shipped scenarios: the paper's loop and a practical variant, each with DSC-wAFA and
-DSC-woAFA. Their SSDs live in orchestrator/ssd/ (generated from this file by
+DSC-woAFA, and DSC-wAFA with the robust anti-dead-zone term (`*_wAFA_robust`, not the
+paper's). Their SSDs live in orchestrator/ssd/ (generated from this file by
 `spacerobot ssd`, checked by a test); `spacerobot build` packs them with the FMUs into .ssp
 files that external masters (libcosim, Ecos) read unchanged.
 
@@ -21,7 +22,7 @@ from plant import table1
 
 from .overrides import with_plant_copies
 from .runs import FMU_KINDS
-from .ssp import pack_ssp, read_ssp, write_ssd
+from .ssp import pack_ssp, read_ssp, ssd_of
 from .system import Connection, SystemSpec
 
 __all__ = ["SSD_DIR", "Scenario", "SCENARIOS", "PAPER_STEP", "PRACTICAL_STEP", "connections_by_name", "system_spec",
@@ -67,6 +68,15 @@ for _variant, _afa in (("wAFA", True), ("woAFA", False)):
         {"slow_controller": {"use_approximator": _afa},
          "plant": {"hub_inertia1": PRACTICAL_HUB_INERTIA, "hub_inertia2": PRACTICAL_HUB_INERTIA},
          "fast_controller": {"design": 1, "sample_period": PRACTICAL_STEP, "R": PRACTICAL_LQR_R}})
+# DSC-wAFA with the robust anti-dead-zone term, which is ours, not the paper's (controllers/dsc.py,
+# docs/fidelity.md): the same plant, controllers and step as the wAFA scenario of each family.
+for _family in ("paper", "practical"):
+    _base = SCENARIOS[f"{_family}_wAFA"]
+    SCENARIOS[f"{_family}_wAFA_robust"] = Scenario(
+        f"{_family}_wAFA_robust",
+        _base.description.replace("DSC-wAFA", "DSC-wAFA plus a robust anti-dead-zone term (not in the paper)"),
+        _base.step,
+        {**_base.parameters, "slow_controller": {**_base.parameters["slow_controller"], "robust_term": True}})
 
 
 def connections_by_name(model_descriptions: Dict[str, object]) -> List[Connection]:
@@ -103,17 +113,8 @@ def system_spec(scenario: Scenario, fmu_dir: Path) -> SystemSpec:
 
 
 def ssd_text(scenario: Scenario, fmu_dir: Path) -> str:
-    spec = system_spec(scenario, fmu_dir)
-    connectors, units = {}, {}
-    for inst, path in spec.components.items():
-        md = read_model_description(str(path))
-        connectors[inst] = [(v.name, v.causality, v.unit) for v in md.modelVariables
-                            if v.causality in ("input", "output")]
-        for u in md.unitDefinitions:
-            b = u.baseUnit
-            units[u.name] = {k: getattr(b, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-                             if b is not None and getattr(b, k)}
-    return write_ssd(spec, connectors, units)
+    """The scenario's SSD on the FMUs in fmu_dir (orchestrator/ssp.py `ssd_of`)."""
+    return ssd_of(system_spec(scenario, fmu_dir))
 
 
 def write_ssds(fmu_dir: Path, out_dir: Path = SSD_DIR) -> List[Path]:
@@ -133,10 +134,11 @@ def build_ssps(fmu_dir: Path, out_dir: Path, names: Optional[Sequence[str]] = No
 
 
 def ssp_folder(ssp_dir: Path, fmus: str = "pythonfmu") -> Path:
-    """Where the shipped scenarios' SSPs on the FMUs of kind `fmus` are: ssp_dir or ssp_dir/native."""
+    """Where the shipped scenarios' SSPs on the FMUs of kind `fmus` are: ssp_dir, or
+    ssp_dir/native (FMI 2.0) or ssp_dir/fmi3 (FMI 3.0) for the native C FMUs."""
     if fmus not in FMU_KINDS:
         raise ValueError(f"fmus {fmus!r}: must be one of {', '.join(FMU_KINDS)}")
-    return Path(ssp_dir) / "native" if fmus == "native" else Path(ssp_dir)
+    return Path(ssp_dir) if fmus == "pythonfmu" else Path(ssp_dir) / fmus
 
 
 def load(name_or_path: str, ssp_dir: Path, fmus: str = "pythonfmu") -> SystemSpec:
@@ -147,7 +149,7 @@ def load(name_or_path: str, ssp_dir: Path, fmus: str = "pythonfmu") -> SystemSpe
         if name_or_path not in SCENARIOS:
             raise KeyError(f"unknown scenario {name_or_path!r}; shipped: {', '.join(SCENARIOS)}")
         path = folder / f"{name_or_path}.ssp"
-        if fmus == "native" and not path.is_file():
+        if fmus != "pythonfmu" and not path.is_file():
             raise FileNotFoundError(f"{path} not found: `spacerobot build` makes the native FMUs and SSPs "
                                     f"(it needs a C compiler)")
     elif fmus != "pythonfmu":

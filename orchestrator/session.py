@@ -162,14 +162,12 @@ class Session:
     def get(self, name: str):
         """The value of `instance.variable` now (any variable, by its type's getter)."""
         inst, v = self._variable(name)
-        getter = {"Real": inst.slave.getReal, "Integer": inst.slave.getInteger,
-                  "Enumeration": inst.slave.getInteger, "Boolean": inst.slave.getBoolean,
-                  "String": inst.slave.getString}[v.type]
+        getter, call = inst.getter(v.type), f"{inst.call('Get')}{v.type}"
         try:
             return getter([v.valueReference])[0]
         except Exception as exc:
-            raise FmuCallError(f"{name}: fmi2Get{v.type} failed at t={self.time:.9g}: "
-                               f"{inst.last_error() or exc}", instance=inst.name, function=f"fmi2Get{v.type}",
+            raise FmuCallError(f"{name}: {call} failed at t={self.time:.9g}: "
+                               f"{inst.last_error() or exc}", instance=inst.name, function=call,
                                status=getattr(exc, "status", None), time=self.time) from None
 
     __getitem__ = get
@@ -200,29 +198,29 @@ class Session:
             typed = check_value(inst.name, v.name, value, v.type)
         except SystemSpecError as exc:
             raise ConfigurationError(f"cannot set {name}: {exc}") from None
-        setter = {"Real": inst.slave.setReal, "Integer": inst.slave.setInteger,
-                  "Enumeration": inst.slave.setInteger, "Boolean": inst.slave.setBoolean}[v.type]
+        setter, call = inst.setter(v.type), f"{inst.call('Set')}{v.type}"
         errors = inst.n_errors
         try:
             setter([v.valueReference], [typed])
         except Exception as exc:
             status = getattr(exc, "status", None)
-            raise FmuCallError(f"{name}: fmi2Set{v.type} refused at t={self.time:.9g}: {inst.last_error() or exc}",
-                               instance=inst.name, function=f"fmi2Set{v.type}", status=status,
+            raise FmuCallError(f"{name}: {call} refused at t={self.time:.9g}: {inst.last_error() or exc}",
+                               instance=inst.name, function=call, status=status,
                                time=self.time) from None
         if inst.n_errors > errors:
-            raise FmuCallError(f"{name}: fmi2Set{v.type} refused at t={self.time:.9g}: {inst.last_error()}",
-                               instance=inst.name, function=f"fmi2Set{v.type}", status=3, time=self.time)
+            raise FmuCallError(f"{name}: {call} refused at t={self.time:.9g}: {inst.last_error()}",
+                               instance=inst.name, function=call, status=3, time=self.time)
 
     def save_state(self) -> "SessionState":
         """The FMU state of every instance (fmi2GetFMUstate) and where the session is."""
         fmu_states = {}
         for name, inst in self.instances.items():
             try:
-                fmu_states[name] = inst.slave.getFMUstate()
+                fmu_states[name] = inst.get_state()
             except Exception as exc:
-                raise FmuCallError(f"{name}: fmi2GetFMUstate failed at t={self.time:.9g}: {inst.last_error() or exc}",
-                                   instance=name, function="fmi2GetFMUstate", status=getattr(exc, "status", None),
+                call = inst.call("GetFMUstate")
+                raise FmuCallError(f"{name}: {call} failed at t={self.time:.9g}: {inst.last_error() or exc}",
+                                   instance=name, function=call, status=getattr(exc, "status", None),
                                    time=self.time) from None
         if self._states is None:
             self._states = []
@@ -237,10 +235,11 @@ class Session:
             raise ConfigurationError("restore_state: not a state saved by this session's save_state()")
         for name, inst in self.instances.items():
             try:
-                inst.slave.setFMUstate(state.fmu_states[name])
+                inst.set_state(state.fmu_states[name])
             except Exception as exc:
-                raise FmuCallError(f"{name}: fmi2SetFMUstate failed: {inst.last_error() or exc}", instance=name,
-                                   function="fmi2SetFMUstate", status=getattr(exc, "status", None),
+                call = inst.call("SetFMUstate")
+                raise FmuCallError(f"{name}: {call} failed: {inst.last_error() or exc}", instance=name,
+                                   function=call, status=getattr(exc, "status", None),
                                    time=self.time) from None
         self._k, self._exchanged = state.k, state.exchanged
         self.layout.values[:] = state.values
@@ -261,7 +260,7 @@ class Session:
                 inst = self.instances[name]
                 if inst.slave is not None and inst.instantiated:
                     try:
-                        inst.slave.freeFMUstate(st)
+                        inst.free_state(st)
                     except Exception:
                         pass
         self._states = None

@@ -54,7 +54,8 @@ def test_build_makes_native_fmus_and_ssps_then_reuses_them(build, capsys):
             packed = {n: z.read(n) for n in z.namelist() if n.startswith("resources/")}
         assert packed == {f"resources/{f}": (build / "fmus" / "native" / f).read_bytes() for f in fmus}, name
     stamps = {p: p.stat().st_mtime_ns for p in (build / "fmus" / "native").glob("*.fmu")}
-    assert _build_native(build, capsys) == [f"{build}/fmus/native/: 5 native FMUs and 4 native SSPs up to date"]
+    assert _build_native(build, capsys) == [f"{build}/fmus/native/: 5 native FMUs and {len(SSDS)} native SSPs up to date",
+                                            f"{build}/fmus/fmi3/: 5 FMI 3.0 FMUs and {len(SSDS)} FMI 3.0 SSPs up to date"]
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
 
 
@@ -77,7 +78,7 @@ def worst(a, b) -> dict:
     return out
 
 
-@pytest.mark.parametrize("name, stop", [("practical_wAFA", 0.5), ("paper_wAFA", 0.05)])
+@pytest.mark.parametrize("name, stop", [("practical_wAFA", 0.5), ("paper_wAFA", 0.05), ("practical_wAFA_robust", 0.2)])
 def test_whole_cosimulation_native_equals_pythonfmu(build, ssp_dir, name, stop):
     py = orchestrator.simulate(scenarios.load(name, ssp_dir), step=scenarios.SCENARIOS[name].step, stop_time=stop,
                                decimation=1)

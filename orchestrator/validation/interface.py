@@ -5,30 +5,29 @@ from typing import List
 
 from fmus.registry import run_settings
 
+from ..overrides import KIND_NAMES, _kind, typed_value
+
 __all__ = ["interface", "compare_interface"]
+
+# FMI 3.0's types by their FMI 2.0 names: the FMI 3.0 FMU of a model has the interface of its FMI 2.0 one
+FMI2_TYPE = {"Float64": "Real", "Int32": "Integer"}
 
 
 def _start(v):
-    """A variable's start value as a number (Real, Integer, Enumeration, Boolean) or its text."""
-    if v.start is None:
-        return None
-    if v.type == "Real":
-        return float(v.start)
-    if v.type == "Boolean":
-        return v.start.strip().lower() in ("true", "1")
-    if v.type in ("Integer", "Enumeration"):
-        return int(v.start)
-    return v.start
+    """A variable's start value typed as a parameter value (Real, Integer, Enumeration, Boolean:
+    overrides.py `typed_value`) or its text."""
+    return typed_value(v.start, v.type) if v.start is not None and _kind(v.type) in KIND_NAMES else v.start
 
 
 def interface(md) -> dict:
     """The interface of a model description (fmpy's `read_model_description`) that validation
     compares: variables with their value references, types, causalities, variabilities, units,
-    the start values of parameters; the dependencies of every output."""
-    variables = [{"name": v.name, "valueReference": v.valueReference, "type": v.type, "causality": v.causality,
-                  "variability": v.variability, "unit": v.unit,
+    the start values of parameters; the dependencies of every output. In FMI 2.0 terms: an FMI
+    3.0 FMU's types by their FMI 2.0 names (FMI2_TYPE), without its independent variable (time)."""
+    variables = [{"name": v.name, "valueReference": v.valueReference, "type": FMI2_TYPE.get(v.type, v.type),
+                  "causality": v.causality, "variability": v.variability, "unit": v.unit,
                   "start": _start(v) if v.causality == "parameter" else None}
-                 for v in md.modelVariables]
+                 for v in md.modelVariables if v.causality != "independent"]
     deps = {u.variable.name: [d.name for d in u.dependencies] if u.dependencies is not None else None
             for u in md.outputs}
     return {"fmiVersion": md.fmiVersion, "modelName": md.modelName,
@@ -40,6 +39,8 @@ def compare_interface(shipped: dict, actual: dict) -> List[str]:
     """Differences between the shipped interface and the FMU's, one line each (empty: same)."""
     problems = []
     for key in ("fmiVersion", "modelName", "modelIdentifier"):
+        if key == "fmiVersion" and {shipped.get(key), actual.get(key)} <= {"2.0", "3.0"}:
+            continue        # the same interface in FMI 2.0 and FMI 3.0 terms (`interface`)
         if shipped.get(key) != actual.get(key):
             problems.append(f"{key}: shipped {shipped.get(key)!r}, this FMU {actual.get(key)!r}")
     ours = {v["name"]: v for v in actual["variables"]}

@@ -1,310 +1,38 @@
 /* The generic FMI 2.0 co-simulation wrapper of the native FMUs (one per model, linked with one
- * model file, fmus/native/models/<model>.c, through the hooks of model.h).
+ * model file, fmus/native/models/<model>.c, through the hooks of common/model.h).
  *
- * The same behaviour as the pythonfmu FMUs' base class (fmus/base.py), with the same messages:
- * - the FMI 2.0 state machine (instantiated, initialization mode, step mode, terminated):
- *   fixed parameters only before fmi2ExitInitializationMode, nothing set after fmi2Terminate,
- *   fmi2DoStep only in step mode; a refused call is logged naming the variable and the phase
- *   and returns fmi2Error (pythonfmu can only return fmi2Fatal), the instance unchanged;
- * - parameters validated when initialization ends (Real ones finite, then the model's setup):
- *   refused by an error log, fmi2ExitInitializationMode returns fmi2OK (libcosim aborts on a
- *   failure of that call), every later fmi2DoStep returns fmi2Discard with the reason;
- * - non-finite inputs refused where they are used (doStep; direct-feedthrough outputs, which
- *   keep their last finite values), never at fmi2SetReal;
- * - time: the communication point the host gives plus the step (as fmus/base.py keeps it);
- * - fmi2Get/SetFMUstate and their serialization: one fixed little-endian layout (below), the
- *   in-memory state is the serialized bytes; every field is checked before anything changes.
- * Messages go through the host's logger (warnings and errors always, category logStatus*),
- * prefixed with the instance name. Memory only through the host's callbacks; no global state.
+ * The FMI 2.0 types and calls on the shared instance of common/core.c, which holds the
+ * behaviour (the state machine, the messages, the parameter checks, the FMU state; the same as
+ * the FMI 3.0 wrapper's). Here: the host's callbacks (its memory functions and logger, whose
+ * message is a printf format: % escaped), fmi2Instantiate's checks, and the calls FMI 2.0 has
+ * that the FMU does not support (refused by an error log). No global state.
  */
-#include <math.h>
-#include <stdarg.h>
-#include <stdint.h>
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
 #include "fmi2Functions.h"
-#include "model.h"
+#include "../common/core.h"
 
-#define MSG_SIZE 2048
-#define STATE_MAGIC "SRFMUST1"     /* 8 bytes */
-#define STATE_VERSION 1u
-#define STATE_OBJECT 0x53525354u   /* marks an fmi2FMUstate of ours in memory */
+static const sr_api API = {"fmi2", "FMI 2.0", "FMUstate", {"Real", "Integer", "Boolean"}};
 
-enum { INSTANTIATED, INITIALIZATION_MODE, STEP_MODE, TERMINATED, N_PHASES };
-static const char *const PHASE[N_PHASES] = {"instantiated", "initialization mode", "step mode", "terminated"};
-
-typedef struct {
-    fmi2CallbackFunctions cb;
-    const sr_model *m;
-    char *name;
-    int phase, initialized, failed;
-    int dirty, preview_valid, preview_broken, nonfinite;
-    double time;
-    double *v, *good, *state;
-    size_t n_state;             /* doubles in state */
-    void *work;
-    char failure[MSG_SIZE];
-} Instance;
-
-typedef struct {
-    uint32_t tag;
-    size_t size;
-    unsigned char *bytes;
-} State;
-
-/* ------------------------------------------------------------------ messages */
-int sr_fail(sr_msg *msg, const char *format, ...)
+static void emit(const sr_instance *c, int status, const char *category, const char *text)
 {
-    va_list args;
-    va_start(args, format);
-    vsnprintf(msg->text, msg->size, format, args);
-    va_end(args);
-    return 1;
-}
-
-const char *sr_repr(double x, char *buf)
-{
-    char tmp[40], digits[24];
-    int p, n = 0, e, i, k = 0;
-    const char *s;
-    if (isnan(x)) return strcpy(buf, "nan");
-    if (isinf(x)) return strcpy(buf, x > 0 ? "inf" : "-inf");
-    if (x == 0.0) return strcpy(buf, signbit(x) ? "-0.0" : "0.0");
-    for (p = 1; p <= 17; p++) {             /* the shortest digits that read back as x */
-        snprintf(tmp, sizeof tmp, "%.*e", p - 1, x);
-        if (strtod(tmp, NULL) == x) break;
-    }
-    for (s = tmp; *s && *s != 'e'; s++)     /* digits without sign and decimal point (any locale) */
-        if (*s >= '0' && *s <= '9') digits[n++] = *s;
-    digits[n] = 0;
-    e = atoi(s + 1);
-    if (x < 0) buf[k++] = '-';
-    if (e >= -4 && e < 16) {                /* positional, as Python's repr */
-        if (e >= 0) {
-            for (i = 0; i <= e; i++) buf[k++] = i < n ? digits[i] : '0';
-            buf[k++] = '.';
-            if (n > e + 1) for (i = e + 1; i < n; i++) buf[k++] = digits[i];
-            else buf[k++] = '0';
-        } else {
-            buf[k++] = '0';
-            buf[k++] = '.';
-            for (i = 0; i < -e - 1; i++) buf[k++] = '0';
-            for (i = 0; i < n; i++) buf[k++] = digits[i];
-        }
-        buf[k] = 0;
-    } else {
-        buf[k++] = digits[0];
-        if (n > 1) {
-            buf[k++] = '.';
-            for (i = 1; i < n; i++) buf[k++] = digits[i];
-        }
-        sprintf(buf + k, "e%c%02d", e < 0 ? '-' : '+', e < 0 ? -e : e);
-    }
-    return buf;
-}
-
-static void send(const Instance *c, fmi2Status status, const char *text)
-{
-    char escaped[2 * MSG_SIZE + 256];
+    const fmi2CallbackFunctions *cb = (const fmi2CallbackFunctions *)c->host;
+    char escaped[2 * SR_MSG_SIZE + 512];
     size_t k = 0;
     const char *s;
-    if (!c->cb.logger) return;
-    for (s = c->name; *s && k < sizeof escaped - 3; s++) {   /* the message is a format: % escaped */
-        if (*s == '%') escaped[k++] = '%';
-        escaped[k++] = *s;
-    }
-    escaped[k++] = ':';
-    escaped[k++] = ' ';
-    for (s = text; *s && k < sizeof escaped - 2; s++) {
+    if (!cb->logger) return;
+    for (s = text; *s && k < sizeof escaped - 2; s++) {   /* the message is a format: % escaped */
         if (*s == '%') escaped[k++] = '%';
         escaped[k++] = *s;
     }
     escaped[k] = 0;
-    c->cb.logger(c->cb.componentEnvironment, c->name, status,
-                 status == fmi2Warning ? "logStatusWarning" : status == fmi2Discard ? "logStatusDiscard"
-                 : status == fmi2Fatal ? "logStatusFatal" : "logStatusError", escaped);
+    cb->logger(cb->componentEnvironment, c->name, (fmi2Status)status, category, escaped);
 }
 
-static void logf_(const Instance *c, fmi2Status status, const char *format, ...)
-{
-    char text[MSG_SIZE];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(text, sizeof text, format, args);
-    va_end(args);
-    send(c, status, text);
-}
-
-/* A refused call: logged (status error), fmi2Error; nothing changed. */
-#define REFUSE(c, ...) (logf_((c), fmi2Error, __VA_ARGS__), fmi2Error)
-
-static void warn_hook(void *instance, const char *text) { send((const Instance *)instance, fmi2Warning, text); }
-
-/* ------------------------------------------------------------------ helpers */
-static int bad_vr(const Instance *c, const char *call, const fmi2ValueReference vr[], size_t nvr,
-                  const void *values, int type)
-{
-    static const char *const TYPE[] = {"Real", "Integer", "Boolean"};
-    size_t i;
-    if (nvr > 0 && (!vr || !values)) {
-        logf_(c, fmi2Error, "%s: vr or value array is NULL with nvr=%lu", call, (unsigned long)nvr);
-        return 1;
-    }
-    for (i = 0; i < nvr; i++) {
-        if (vr[i] >= c->m->n_vars) {
-            logf_(c, fmi2Error, "%s: valueReference %u is not a variable of %s (0..%lu)", call, vr[i],
-                  c->m->identifier, (unsigned long)c->m->n_vars - 1);
-            return 1;
-        }
-        if (c->m->vars[vr[i]].type != type) {
-            logf_(c, fmi2Error, "Variable with valueReference=%u is not of type %s!", vr[i], TYPE[type]);
-            return 1;
-        }
-    }
-    return 0;
-}
-
-static int inputs_nonfinite(const Instance *c)
-{
-    size_t i;
-    for (i = 0; i < c->m->n_vars; i++)
-        if (c->m->vars[i].causality == SR_INPUT && !isfinite(c->v[i])) return 1;
-    return 0;
-}
-
-static void set_failure(Instance *c, const char *text)
-{
-    c->failed = 1;
-    snprintf(c->failure, sizeof c->failure, "%s", text);
-    send(c, fmi2Error, c->failure);
-}
-
-/* "input tau_c0=nan at t=0.0: inputs must be finite" */
-static void fail_inputs(Instance *c, double t)
-{
-    char text[MSG_SIZE], r[32];
-    size_t i, k = 0;
-    k += snprintf(text, sizeof text, "input ");
-    for (i = 0; i < c->m->n_vars && k < sizeof text - 100; i++)
-        if (c->m->vars[i].causality == SR_INPUT && !isfinite(c->v[i]))
-            k += snprintf(text + k, sizeof text - k, "%s%s=%s", k > 6 ? ", " : "", c->m->vars[i].name,
-                          sr_repr(c->v[i], r));
-    snprintf(text + k, sizeof text - k, " at t=%s: inputs must be finite", sr_repr(t, r));
-    set_failure(c, text);
-}
-
-/* The model's setup with the host's memory callbacks; a model's work is released (what setup
- * allocated in it) before the wrapper frees it. */
-static int model_setup(const Instance *c, const double *v, void *work, sr_msg *msg)
-{
-    sr_memory mem;
-    mem.alloc = c->cb.allocateMemory;
-    mem.free = c->cb.freeMemory;
-    return c->m->setup(v, work, &mem, msg);
-}
-
-/* doubles of state for the parameters in v */
-static size_t state_n(const sr_model *m, const double *v) { return m->state_size ? m->state_size(v) : m->n_state; }
-
-/* c->state sized for c->v (zeroed when its size changes); 0, or 1 out of memory (unchanged) */
-static int fit_state(Instance *c)
-{
-    const size_t n = state_n(c->m, c->v);
-    double *s;
-    if (n == c->n_state) return 0;
-    s = (double *)c->cb.allocateMemory(n ? n : 1, sizeof(double));
-    if (!s) return 1;
-    c->cb.freeMemory(c->state);
-    c->state = s;
-    c->n_state = n;
-    return 0;
-}
-
-static void free_work(const Instance *c, void *work)
-{
-    sr_memory mem;
-    if (!work) return;
-    mem.alloc = c->cb.allocateMemory;
-    mem.free = c->cb.freeMemory;
-    if (c->m->release) c->m->release(work, &mem);
-    c->cb.freeMemory(work);
-}
-
-static void outputs_now(Instance *c) { c->m->outputs(c->v, c->work, c->state, c->time); }
-
-/* Direct feedthrough computed on read; before initialization ends, from the current parameters
- * (fmus/base.py _refresh_outputs). */
-static void refresh(Instance *c)
-{
-    char text[MSG_SIZE], r[32];
-    sr_msg msg = {text, sizeof text};
-    size_t i, k, n_in;
-    if (!c->initialized) {
-        if (!c->preview_valid) {
-            c->preview_valid = 1;
-            c->preview_broken = 0;
-            if (model_setup(c, c->v, c->work, &msg)) {
-                c->preview_broken = 1;
-                logf_(c, fmi2Warning, "outputs not computable yet: %s", text);
-            } else if (fit_state(c)) {
-                c->preview_broken = 1;
-                logf_(c, fmi2Warning, "outputs not computable yet: out of memory for the state");
-            } else
-                c->m->reset(c->v, c->work, c->state);
-            c->dirty = 1;
-        }
-        if (c->dirty && !c->preview_broken) {
-            c->dirty = 0;
-            if (!c->nonfinite) outputs_now(c);
-        }
-        return;
-    }
-    if (!c->dirty) return;
-    c->dirty = 0;
-    if (c->failed || !c->m->feedthrough) return;
-    if (c->nonfinite) {
-        fail_inputs(c, c->time);
-        return;
-    }
-    outputs_now(c);
-    for (i = 0; i < c->m->n_vars; i++)
-        if (c->m->vars[i].causality == SR_OUTPUT && !isfinite(c->v[i])) break;
-    if (i == c->m->n_vars) {
-        memcpy(c->good, c->v, c->m->n_vars * sizeof(double));
-        return;
-    }
-    k = snprintf(text, sizeof text, "output %s=", c->m->vars[i].name);
-    k += snprintf(text + k, sizeof text - k, "%s at t=", sr_repr(c->v[i], r));
-    k += snprintf(text + k, sizeof text - k, "%s: not finite (inputs ", sr_repr(c->time, r));
-    for (n_in = 0, i = 0; i < c->m->n_vars && k < sizeof text - 200; i++) {
-        if (c->m->vars[i].causality != SR_INPUT) continue;
-        if (n_in == 6) {
-            k += snprintf(text + k, sizeof text - k, ", ...");
-            break;
-        }
-        k += snprintf(text + k, sizeof text - k, "%s%s=%.3g", n_in ? ", " : "", c->m->vars[i].name, c->v[i]);
-        n_in++;
-    }
-    snprintf(text + k, sizeof text - k, "); outputs kept at their last values");
-    for (i = 0; i < c->m->n_vars; i++)
-        if (c->m->vars[i].causality == SR_OUTPUT) c->v[i] = c->good[i];
-    set_failure(c, text);
-}
-
-static void start_values(Instance *c)
-{
-    size_t i;
-    for (i = 0; i < c->m->n_vars; i++) c->v[i] = c->good[i] = c->m->vars[i].start;
-    memset(c->state, 0, (c->n_state ? c->n_state : 1) * sizeof(double));
-    c->phase = INSTANTIATED;
-    c->initialized = c->failed = c->nonfinite = 0;
-    c->dirty = 1;
-    c->preview_valid = c->preview_broken = 0;
-    c->time = 0.0;
-    c->failure[0] = 0;
-}
+#define INSTANCE(comp)                                    \
+    sr_instance *c = (sr_instance *)(comp);               \
+    if (!c) return fmi2Error
 
 /* ------------------------------------------------------------------ life cycle */
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -315,8 +43,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
     const sr_model *m = &SR_MODEL;
-    Instance *c;
-    size_t n;
+    fmi2CallbackFunctions *cb;
+    sr_instance *c;
     (void)fmuResourceLocation;
     (void)visible;
     (void)loggingOn;
@@ -332,43 +60,27 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (!fmuGUID || strcmp(fmuGUID, m->guid) != 0)
         INSTANTIATE_FAIL("%s: fmi2Instantiate: GUID %s does not match this FMU's %s", instanceName,
                          fmuGUID ? fmuGUID : "(null)", m->guid);
-    c = (Instance *)functions->allocateMemory(1, sizeof(Instance));
-    if (!c) INSTANTIATE_FAIL("%s: fmi2Instantiate: out of memory", instanceName);
-    c->cb = *functions;
-    c->m = m;
-    n = strlen(instanceName) + 1;
-    c->name = (char *)functions->allocateMemory(n, 1);
-    c->v = (double *)functions->allocateMemory(m->n_vars, sizeof(double));
-    c->good = (double *)functions->allocateMemory(m->n_vars, sizeof(double));
-    c->state = (double *)functions->allocateMemory(m->n_state ? m->n_state : 1, sizeof(double));
-    c->work = functions->allocateMemory(m->work_size ? m->work_size : 1, 1);
-    if (!c->name || !c->v || !c->good || !c->state || !c->work) {
-        if (c->name) functions->freeMemory(c->name);
-        if (c->v) functions->freeMemory(c->v);
-        if (c->good) functions->freeMemory(c->good);
-        if (c->state) functions->freeMemory(c->state);
-        if (c->work) functions->freeMemory(c->work);
-        functions->freeMemory(c);
+    cb = (fmi2CallbackFunctions *)functions->allocateMemory(1, sizeof(fmi2CallbackFunctions));
+    if (!cb) INSTANTIATE_FAIL("%s: fmi2Instantiate: out of memory", instanceName);
+    *cb = *functions;
+    c = sr_instantiate(m, &API, instanceName, functions->allocateMemory, functions->freeMemory, emit, cb);
+    if (!c) {
+        functions->freeMemory(cb);
         INSTANTIATE_FAIL("%s: fmi2Instantiate: out of memory", instanceName);
     }
-    memcpy(c->name, instanceName, n);
-    c->n_state = m->n_state;
-    start_values(c);
     return c;
 }
 
 void fmi2FreeInstance(fmi2Component comp)
 {
-    Instance *c = (Instance *)comp;
+    sr_instance *c = (sr_instance *)comp;
+    fmi2CallbackFunctions *cb;
     fmi2CallbackFreeMemory release;
     if (!c) return;
-    release = c->cb.freeMemory;
-    release(c->name);
-    release(c->v);
-    release(c->good);
-    release(c->state);
-    free_work(c, c->work);
-    release(c);
+    cb = (fmi2CallbackFunctions *)c->host;
+    release = cb->freeMemory;
+    sr_free_instance(c);
+    release(cb);
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
@@ -380,294 +92,124 @@ fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t
     return comp ? fmi2OK : fmi2Error;
 }
 
-#define REQUIRE(c, call, ph, after)                                                                  \
-    do {                                                                                             \
-        if (!(c)) return fmi2Error;                                                                  \
-        if ((c)->phase != (ph))                                                                      \
-            return REFUSE((c), "%s refused in %s: allowed only %s (FMI 2.0)", call, PHASE[(c)->phase], after); \
-    } while (0)
-
 fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
-    Instance *c = (Instance *)comp;
-    char r[32];
+    INSTANCE(comp);
     (void)toleranceDefined;
     (void)tolerance;
     (void)stopTimeDefined;
     (void)stopTime;
-    REQUIRE(c, "fmi2SetupExperiment", INSTANTIATED, "after fmi2Instantiate");
-    if (!isfinite(startTime)) return REFUSE(c, "fmi2SetupExperiment: startTime=%s must be finite", sr_repr(startTime, r));
-    c->time = startTime;
-    c->preview_valid = 0;
-    return fmi2OK;
+    if (sr_require(c, "fmi2SetupExperiment", SR_INSTANTIATED, "after fmi2Instantiate")) return fmi2Error;
+    return (fmi2Status)sr_start_time(c, "fmi2SetupExperiment", startTime);
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
 {
-    Instance *c = (Instance *)comp;
-    REQUIRE(c, "fmi2EnterInitializationMode", INSTANTIATED, "after fmi2Instantiate");
-    c->phase = INITIALIZATION_MODE;
+    INSTANCE(comp);
+    if (sr_require(c, "fmi2EnterInitializationMode", SR_INSTANTIATED, "after fmi2Instantiate")) return fmi2Error;
+    c->phase = SR_INITIALIZATION_MODE;
     return fmi2OK;
-}
-
-/* The Real parameters finite, then the model's checks; 0 or the reason in msg. */
-static int check_parameters(const Instance *c, const double *v, void *work, sr_msg *msg)
-{
-    char r[32];
-    size_t i;
-    for (i = 0; i < c->m->n_vars; i++)
-        if (c->m->vars[i].causality == SR_PARAMETER && c->m->vars[i].type == SR_REAL && !isfinite(v[i]))
-            return sr_fail(msg, "%s=%s: must be finite", c->m->vars[i].name, sr_repr(v[i], r));
-    return model_setup(c, v, work, msg);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
 {
-    Instance *c = (Instance *)comp;
-    char text[MSG_SIZE - 32], full[MSG_SIZE];
-    sr_msg msg = {text, sizeof text};
-    REQUIRE(c, "fmi2ExitInitializationMode", INITIALIZATION_MODE, "after fmi2EnterInitializationMode");
-    c->phase = STEP_MODE;
-    if (check_parameters(c, c->v, c->work, &msg)) {
-        snprintf(full, sizeof full, "initialization rejected: %s", text);
-        set_failure(c, full);
-        return fmi2OK;
-    }
-    if (fit_state(c)) {
-        set_failure(c, "initialization rejected: out of memory for the state");
-        return fmi2OK;
-    }
-    c->initialized = 1;
-    c->failed = 0;
-    c->m->reset(c->v, c->work, c->state);
-    if (!c->m->feedthrough) outputs_now(c);
-    memcpy(c->good, c->v, c->m->n_vars * sizeof(double));
-    c->dirty = 1;
-    return fmi2OK;
+    INSTANCE(comp);
+    if (sr_require(c, "fmi2ExitInitializationMode", SR_INITIALIZATION_MODE, "after fmi2EnterInitializationMode"))
+        return fmi2Error;
+    return (fmi2Status)sr_exit_initialization(c);
 }
 
 fmi2Status fmi2Terminate(fmi2Component comp)
 {
-    Instance *c = (Instance *)comp;
-    if (!c) return fmi2Error;
-    c->phase = TERMINATED;   /* lenient, as fmus/base.py: hosts terminate every instance */
+    INSTANCE(comp);
+    c->phase = SR_TERMINATED;   /* lenient, as fmus/base.py: hosts terminate every instance */
     return fmi2OK;
 }
 
 fmi2Status fmi2Reset(fmi2Component comp)
 {
-    Instance *c = (Instance *)comp;
-    if (!c) return fmi2Error;
-    start_values(c);
+    INSTANCE(comp);
+    sr_reset(c);
     return fmi2OK;
 }
 
 /* ------------------------------------------------------------------ get and set */
-static void names_of(const Instance *c, const fmi2ValueReference vr[], size_t nvr, char *out, size_t size)
-{
-    size_t i, k = 0;
-    out[0] = 0;
-    for (i = 0; i < nvr && i < 4; i++) {
-        if (vr[i] < c->m->n_vars)
-            k += snprintf(out + k, size - k, "%s%s", i ? ", " : "", c->m->vars[vr[i]].name);
-        else
-            k += snprintf(out + k, size - k, "%svalueReference %u", i ? ", " : "", vr[i]);
-        if (k >= size) return;
-    }
-    if (nvr > 4) snprintf(out + k, size - k, ", ...");
-}
-
-static void value_text(int type, double x, char *buf)
-{
-    if (type == SR_REAL) sr_repr(x, buf);
-    else if (type == SR_BOOLEAN) strcpy(buf, x != 0.0 ? "True" : "False");
-    else sprintf(buf, "%.0f", x);
-}
-
-/* The checks of a set call, all before anything is set (all or nothing). */
-static fmi2Status check_set(Instance *c, const char *call, const fmi2ValueReference vr[], size_t nvr,
-                            const double *values)
-{
-    char names[512], r[32], old[32];
-    size_t i;
-    if (nvr == 0) return fmi2OK;
-    if (c->phase == TERMINATED) {
-        names_of(c, vr, nvr, names, sizeof names);
-        return REFUSE(c, "%s of %s refused in terminated: after fmi2Terminate only getters, fmi2Reset and "
-                         "fmi2FreeInstance are allowed (FMI 2.0)", call, names);
-    }
-    for (i = 0; i < nvr; i++) {
-        const sr_var *var = &c->m->vars[vr[i]];
-        if (var->causality == SR_INPUT) continue;       /* (the hot path: inputs are always settable) */
-        value_text(var->type, values[i], r);
-        if (var->causality == SR_OUTPUT)
-            return REFUSE(c, "%s not set to %s: it is output (only parameters and inputs can be set)", var->name, r);
-        if (c->phase != INSTANTIATED && c->phase != INITIALIZATION_MODE) {
-            value_text(var->type, c->v[vr[i]], old);
-            return REFUSE(c, "%s not set to %s in %s: %s is a fixed parameter, set only before "
-                             "fmi2ExitInitializationMode (FMI 2.0); it keeps %s",
-                          var->name, r, PHASE[c->phase], var->name, old);
-        }
-    }
-    return fmi2OK;
-}
-
-static void apply_set(Instance *c, const fmi2ValueReference vr[], size_t nvr, const double *values)
-{
-    size_t i;
-    int input = 0, parameter = 0;
-    for (i = 0; i < nvr; i++) {
-        c->v[vr[i]] = values[i];
-        if (c->m->vars[vr[i]].causality == SR_INPUT) input = 1;
-        else parameter = 1;
-    }
-    if (input) {
-        c->nonfinite = inputs_nonfinite(c);
-        c->dirty = 1;
-    }
-    if (parameter) c->preview_valid = 0;
-}
+static double real_at(const void *values, size_t i) { return ((const fmi2Real *)values)[i]; }
+static double integer_at(const void *values, size_t i) { return (double)((const fmi2Integer *)values)[i]; }
+static double boolean_at(const void *values, size_t i) { return ((const fmi2Boolean *)values)[i] ? 1.0 : 0.0; }
+static void store_real(void *values, size_t i, double x) { ((fmi2Real *)values)[i] = x; }
+static void store_integer(void *values, size_t i, double x) { ((fmi2Integer *)values)[i] = (fmi2Integer)x; }
+static void store_boolean(void *values, size_t i, double x) { ((fmi2Boolean *)values)[i] = x != 0.0 ? fmi2True : fmi2False; }
 
 fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
-    Instance *c = (Instance *)comp;
-    if (!c) return fmi2Error;
-    if (bad_vr(c, "fmi2SetReal", vr, nvr, value, SR_REAL)) return fmi2Error;
-    if (check_set(c, "fmi2SetReal", vr, nvr, value) != fmi2OK) return fmi2Error;
-    apply_set(c, vr, nvr, value);
-    return fmi2OK;
+    INSTANCE(comp);
+    return (fmi2Status)sr_set(c, "fmi2SetReal", vr, nvr, SR_REAL, value, real_at);
 }
-
-#define SET_CONVERTED(call, TYPE, convert)                                                            \
-    Instance *c = (Instance *)comp;                                                                   \
-    double buf[64];                                                                                   \
-    size_t i, done, n;                                                                                \
-    if (!c) return fmi2Error;                                                                         \
-    if (bad_vr(c, call, vr, nvr, value, TYPE)) return fmi2Error;                                      \
-    for (done = 0; done < nvr; done += n) { /* every chunk checked before any is set */              \
-        n = nvr - done < 64 ? nvr - done : 64;                                                        \
-        for (i = 0; i < n; i++) buf[i] = convert(value[done + i]);                                   \
-        if (check_set(c, call, vr + done, n, buf) != fmi2OK) return fmi2Error;                       \
-    }                                                                                                 \
-    for (done = 0; done < nvr; done += n) {                                                           \
-        n = nvr - done < 64 ? nvr - done : 64;                                                        \
-        for (i = 0; i < n; i++) buf[i] = convert(value[done + i]);                                   \
-        apply_set(c, vr + done, n, buf);                                                              \
-    }                                                                                                 \
-    return fmi2OK;
-
-#define AS_DOUBLE(x) ((double)(x))
-#define AS_BOOL(x) ((x) ? 1.0 : 0.0)
 
 fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
 {
-    SET_CONVERTED("fmi2SetInteger", SR_INTEGER, AS_DOUBLE)
+    INSTANCE(comp);
+    return (fmi2Status)sr_set(c, "fmi2SetInteger", vr, nvr, SR_INTEGER, value, integer_at);
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
 {
-    SET_CONVERTED("fmi2SetBoolean", SR_BOOLEAN, AS_BOOL)
+    INSTANCE(comp);
+    return (fmi2Status)sr_set(c, "fmi2SetBoolean", vr, nvr, SR_BOOLEAN, value, boolean_at);
 }
 
 fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
 {
-    Instance *c = (Instance *)comp;
+    INSTANCE(comp);
     (void)value;
-    if (!c) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    return REFUSE(c, "Variable with valueReference=%u is not of type String!", vr ? vr[0] : 0u);
+    return (fmi2Status)sr_not_typed(c, vr, nvr, "String");
 }
 
 fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
-    Instance *c = (Instance *)comp;
-    size_t i;
-    if (!c) return fmi2Error;
-    if (bad_vr(c, "fmi2GetReal", vr, nvr, value, SR_REAL)) return fmi2Error;
-    if (c->dirty || !c->initialized) refresh(c);
-    for (i = 0; i < nvr; i++) value[i] = c->v[vr[i]];
-    return fmi2OK;
+    INSTANCE(comp);
+    return (fmi2Status)sr_get(c, "fmi2GetReal", vr, nvr, SR_REAL, value, store_real);
 }
 
 fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
 {
-    Instance *c = (Instance *)comp;
-    size_t i;
-    if (!c) return fmi2Error;
-    if (bad_vr(c, "fmi2GetInteger", vr, nvr, value, SR_INTEGER)) return fmi2Error;
-    for (i = 0; i < nvr; i++) value[i] = (fmi2Integer)c->v[vr[i]];
-    return fmi2OK;
+    INSTANCE(comp);
+    return (fmi2Status)sr_get(c, "fmi2GetInteger", vr, nvr, SR_INTEGER, value, store_integer);
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
 {
-    Instance *c = (Instance *)comp;
-    size_t i;
-    if (!c) return fmi2Error;
-    if (bad_vr(c, "fmi2GetBoolean", vr, nvr, value, SR_BOOLEAN)) return fmi2Error;
-    for (i = 0; i < nvr; i++) value[i] = c->v[vr[i]] != 0.0 ? fmi2True : fmi2False;
-    return fmi2OK;
+    INSTANCE(comp);
+    return (fmi2Status)sr_get(c, "fmi2GetBoolean", vr, nvr, SR_BOOLEAN, value, store_boolean);
 }
 
 fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
-    Instance *c = (Instance *)comp;
+    INSTANCE(comp);
     (void)value;
-    if (!c) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    return REFUSE(c, "Variable with valueReference=%u is not of type String!", vr ? vr[0] : 0u);
+    return (fmi2Status)sr_not_typed(c, vr, nvr, "String");
 }
 
 /* ------------------------------------------------------------------ doStep */
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
-    Instance *c = (Instance *)comp;
-    char text[MSG_SIZE], r[32], r2[32];
-    sr_msg msg = {text, sizeof text};
-    sr_log log = {NULL, warn_hook};
+    INSTANCE(comp);
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (!c) return fmi2Error;
-    if (c->phase != STEP_MODE) {      /* (Discard, as fmus/base.py: the host stays alive) */
-        logf_(c, fmi2Error, "doStep refused in %s at t=%s: fmi2DoStep is allowed only after "
-                            "fmi2ExitInitializationMode and before fmi2Terminate (FMI 2.0)", PHASE[c->phase], sr_repr(t, r));
-        return fmi2Discard;
-    }
-    if (c->failed) {
-        logf_(c, fmi2Error, "doStep %s (%s)", c->initialized ? "after an earlier failure" : "refused", c->failure);
-        return fmi2Discard;
-    }
-    if (!(0.0 < h && h < INFINITY)) {
-        snprintf(text, sizeof text, "communication step size %s at t=%s: must be > 0 and finite", sr_repr(h, r),
-                 sr_repr(t, r2));
-        set_failure(c, text);
-        return fmi2Discard;
-    }
-    if (c->nonfinite) {
-        fail_inputs(c, t);
-        return fmi2Discard;
-    }
-    log.instance = c;
-    if (c->m->step && c->m->step(c->v, c->work, c->state, t, h, &log, &msg)) {
-        set_failure(c, text);
-        return fmi2Discard;
-    }
-    c->time = t + h;
-    if (!c->m->feedthrough) outputs_now(c);
-    c->dirty = 1;
-    return fmi2OK;
+    return (fmi2Status)sr_do_step(c, t, h);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component comp)
 {
-    Instance *c = (Instance *)comp;
-    return c ? REFUSE(c, "fmi2CancelStep: doStep never returns fmi2Pending here") : fmi2Error;
+    INSTANCE(comp);
+    return (fmi2Status)sr_refuse(c, "fmi2CancelStep: doStep never returns fmi2Pending here");
 }
 
 static fmi2Status no_status(fmi2Component comp, const char *call)
 {
-    Instance *c = (Instance *)comp;
-    return c ? REFUSE(c, "%s: no asynchronous step (doStep never returns fmi2Pending)", call) : fmi2Error;
+    INSTANCE(comp);
+    return (fmi2Status)sr_refuse(c, "%s: no asynchronous step (doStep never returns fmi2Pending)", call);
 }
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
@@ -704,382 +246,63 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[])
 {
-    Instance *c = (Instance *)comp;
+    INSTANCE(comp);
     (void)vr; (void)nvr; (void)order; (void)value;
-    return c ? REFUSE(c, "fmi2SetRealInputDerivatives: canInterpolateInputs is false") : fmi2Error;
+    return (fmi2Status)sr_refuse(c, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[])
 {
-    Instance *c = (Instance *)comp;
+    INSTANCE(comp);
     (void)vr; (void)nvr; (void)order; (void)value;
-    return c ? REFUSE(c, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0") : fmi2Error;
+    return (fmi2Status)sr_refuse(c, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vUnknown[], size_t nUnknown,
                                         const fmi2ValueReference vKnown[], size_t nKnown, const fmi2Real dvKnown[],
                                         fmi2Real dvUnknown[])
 {
-    Instance *c = (Instance *)comp;
+    INSTANCE(comp);
     (void)vUnknown; (void)nUnknown; (void)vKnown; (void)nKnown; (void)dvKnown; (void)dvUnknown;
-    return c ? REFUSE(c, "fmi2GetDirectionalDerivative: providesDirectionalDerivative is false") : fmi2Error;
+    return (fmi2Status)sr_refuse(c, "fmi2GetDirectionalDerivative: providesDirectionalDerivative is false");
 }
 
-/* ------------------------------------------------------------------ FMU state
- * Layout (little-endian, no padding):
- *   magic "SRFMUST1" (8) | version u32 | identifier length u32, bytes | GUID length u32, bytes |
- *   n_vars u32 | n_state u32 | phase u32 | initialized u32 | failed u32 | failure length u32,
- *   bytes | time f64 | v[n_vars] f64 | state[n_state] f64
- */
-typedef struct {
-    unsigned char *p;
-    size_t at, size;
-} Writer;
-
-static void put(Writer *w, const void *data, size_t n)
-{
-    if (w->p) memcpy(w->p + w->at, data, n);
-    w->at += n;
-}
-
-static void put_u32(Writer *w, uint32_t x)
-{
-    unsigned char b[4] = {(unsigned char)x, (unsigned char)(x >> 8), (unsigned char)(x >> 16), (unsigned char)(x >> 24)};
-    put(w, b, 4);
-}
-
-static void put_f64(Writer *w, double x)
-{
-    uint64_t u;
-    unsigned char b[8];
-    int i;
-    memcpy(&u, &x, 8);
-    for (i = 0; i < 8; i++) b[i] = (unsigned char)(u >> (8 * i));
-    put(w, b, 8);
-}
-
-static void put_text(Writer *w, const char *s)
-{
-    put_u32(w, (uint32_t)strlen(s));
-    put(w, s, strlen(s));
-}
-
-static size_t encode(const Instance *c, unsigned char *out)
-{
-    Writer w = {out, 0, 0};
-    size_t i;
-    put(&w, STATE_MAGIC, 8);
-    put_u32(&w, STATE_VERSION);
-    put_text(&w, c->m->identifier);
-    put_text(&w, c->m->guid);
-    put_u32(&w, (uint32_t)c->m->n_vars);
-    put_u32(&w, (uint32_t)c->n_state);
-    put_u32(&w, (uint32_t)c->phase);
-    put_u32(&w, (uint32_t)c->initialized);
-    put_u32(&w, (uint32_t)c->failed);
-    put_text(&w, c->failed ? c->failure : "");
-    put_f64(&w, c->time);
-    for (i = 0; i < c->m->n_vars; i++) put_f64(&w, c->v[i]);
-    for (i = 0; i < c->n_state; i++) put_f64(&w, c->state[i]);
-    return w.at;
-}
-
-typedef struct {
-    const unsigned char *p;
-    size_t at, size;
-    sr_msg *msg;
-    int bad;
-} Reader;
-
-static int take(Reader *r, size_t n, const char *field)
-{
-    if (r->bad) return 0;
-    if (r->size - r->at < n) {
-        r->bad = sr_fail(r->msg, "field %s: the state ends after %lu bytes", field, (unsigned long)r->size);
-        return 0;
-    }
-    r->at += n;
-    return 1;
-}
-
-static uint32_t get_u32(Reader *r, const char *field)
-{
-    const unsigned char *b = r->p + r->at;
-    if (!take(r, 4, field)) return 0;
-    return (uint32_t)b[0] | (uint32_t)b[1] << 8 | (uint32_t)b[2] << 16 | (uint32_t)b[3] << 24;
-}
-
-static double get_f64(Reader *r, const char *field)
-{
-    const unsigned char *b = r->p + r->at;
-    uint64_t u = 0;
-    double x;
-    int i;
-    if (!take(r, 8, field)) return 0.0;
-    for (i = 0; i < 8; i++) u |= (uint64_t)b[i] << (8 * i);
-    memcpy(&x, &u, 8);
-    return x;
-}
-
-static void expect_text(Reader *r, const char *field, const char *want)
-{
-    uint32_t n = get_u32(r, field);
-    const unsigned char *b = r->p + r->at;
-    if (r->bad) return;
-    if (n > 256 || !take(r, n, field)) {
-        if (!r->bad) r->bad = sr_fail(r->msg, "field %s: length %u, at most 256", field, n);
-        return;
-    }
-    if (n != strlen(want) || memcmp(b, want, n) != 0)
-        r->bad = sr_fail(r->msg, "field %s: %.*s, this FMU's is %s", field, (int)n, (const char *)b, want);
-}
-
-static void expect_u32(Reader *r, const char *field, uint32_t want)
-{
-    uint32_t x = get_u32(r, field);
-    if (!r->bad && x != want) r->bad = sr_fail(r->msg, "field %s: %u, this FMU's is %u", field, x, want);
-}
-
-/* The parameters in v are the instance's, bitwise, and its work was built from them (it is
- * initialized): a state with them needs no set-up (the plant's takes milliseconds). */
-static int same_parameters(const Instance *c, const double *v)
-{
-    size_t i;
-    if (!c->initialized) return 0;
-    for (i = 0; i < c->m->n_vars; i++)
-        if (c->m->vars[i].causality == SR_PARAMETER && memcmp(&v[i], &c->v[i], sizeof(double)) != 0) return 0;
-    return 1;
-}
-
-/* Decode and check `bytes` against this FMU into the given arrays (not the instance's; the state
- * into *state_out, n_state_out doubles, allocated here: the caller frees it); 0, or nonzero with
- * the reason. `work` is scratch for the model's setup. */
-static int decode(const Instance *c, const unsigned char *bytes, size_t size, int *phase, int *initialized,
-                  int *failed, char *failure, double *time, double *v, double **state_out, size_t *n_state_out,
-                  void *work, sr_msg *msg)
-{
-    double *state;
-    uint32_t n_state;
-    Reader r = {bytes, 0, size, msg, 0};
-    char rb[32], inner[MSG_SIZE];
-    sr_msg setup_msg = {inner, sizeof inner};
-    uint32_t n;
-    size_t i;
-    const unsigned char *b = bytes;
-    if (!bytes) return sr_fail(msg, "no state (NULL)");
-    if (take(&r, 8, "magic") && memcmp(b, STATE_MAGIC, 8) != 0)
-        return sr_fail(msg, "field magic: not a state of a native space-robot FMU");
-    expect_u32(&r, "version", STATE_VERSION);
-    expect_text(&r, "modelIdentifier", c->m->identifier);
-    expect_text(&r, "guid", c->m->guid);
-    expect_u32(&r, "n_vars", (uint32_t)c->m->n_vars);
-    if (c->m->state_size)
-        n_state = get_u32(&r, "n_state");       /* checked against the parameters below */
-    else
-        expect_u32(&r, "n_state", n_state = (uint32_t)c->m->n_state);
-    *phase = (int)get_u32(&r, "phase");
-    *initialized = (int)get_u32(&r, "initialized");
-    *failed = (int)get_u32(&r, "failed");
-    n = get_u32(&r, "failure");
-    if (r.bad) return 1;
-    if (*phase < 0 || *phase >= N_PHASES) return sr_fail(msg, "field phase: %d, not one of 0..%d", *phase, N_PHASES - 1);
-    if (*initialized != 0 && *initialized != 1) return sr_fail(msg, "field initialized: %d, not 0 or 1", *initialized);
-    if (*failed != 0 && *failed != 1) return sr_fail(msg, "field failed: %d, not 0 or 1", *failed);
-    if (*initialized && (*phase == INSTANTIATED || *phase == INITIALIZATION_MODE))
-        return sr_fail(msg, "field initialized: true in %s", PHASE[*phase]);
-    if (n >= MSG_SIZE) return sr_fail(msg, "field failure: length %u, at most %d", n, MSG_SIZE - 1);
-    b = bytes + r.at;
-    if (!take(&r, n, "failure")) return 1;
-    if (memchr(b, 0, n)) return sr_fail(msg, "field failure: contains a NUL byte");
-    memcpy(failure, b, n);
-    failure[n] = 0;
-    if (*failed != (n > 0)) return sr_fail(msg, "field failure: %s with failed=%d", n ? "a message" : "empty", *failed);
-    *time = get_f64(&r, "time");
-    for (i = 0; i < c->m->n_vars; i++) v[i] = get_f64(&r, c->m->vars[i].name);
-    if (r.bad) return 1;
-    if (n_state != state_n(c->m, v))
-        return sr_fail(msg, "field n_state: %u, this FMU's for the state's parameters is %lu", n_state,
-                       (unsigned long)state_n(c->m, v));
-    if ((size - r.at) / 8 < n_state) return sr_fail(msg, "field state: the state ends after %lu bytes", (unsigned long)size);
-    *state_out = state = (double *)c->cb.allocateMemory(n_state ? n_state : 1, sizeof(double));
-    if (!state) return sr_fail(msg, "out of memory");
-    *n_state_out = n_state;
-    for (i = 0; i < n_state; i++) state[i] = get_f64(&r, "state");
-    if (r.bad) return 1;
-    if (r.at != size) return sr_fail(msg, "size: %lu bytes, this FMU's states have %lu", (unsigned long)size, (unsigned long)r.at);
-    if (!isfinite(*time)) return sr_fail(msg, "field time: %s, must be finite", sr_repr(*time, rb));
-    for (i = 0; i < c->m->n_vars; i++) {
-        const sr_var *var = &c->m->vars[i];
-        if (var->type == SR_INTEGER && !(v[i] == floor(v[i]) && v[i] >= -2147483648.0 && v[i] <= 2147483647.0))
-            return sr_fail(msg, "field %s: %s, not a 32-bit integer", var->name, sr_repr(v[i], rb));
-        if (var->type == SR_BOOLEAN && v[i] != 0.0 && v[i] != 1.0)
-            return sr_fail(msg, "field %s: %s, not a Boolean (0 or 1)", var->name, sr_repr(v[i], rb));
-        if (var->causality == SR_OUTPUT && *initialized && !*failed && c->m->feedthrough && !isfinite(v[i]))
-            return sr_fail(msg, "field %s: %s, must be finite (an output of an initialized FMU)", var->name, sr_repr(v[i], rb));
-    }
-    for (i = 0; i < n_state; i++)
-        if (!isfinite(state[i])) return sr_fail(msg, "field state[%lu]: %s, must be finite", (unsigned long)i, sr_repr(state[i], rb));
-    if (*initialized && !same_parameters(c, v) && check_parameters(c, v, work, &setup_msg))
-        return sr_fail(msg, "the state's parameters are invalid: %s", inner);
-    return 0;
-}
-
-static State *new_state(const Instance *c, size_t size)
-{
-    State *s = (State *)c->cb.allocateMemory(1, sizeof(State));
-    if (!s) return NULL;
-    s->bytes = (unsigned char *)c->cb.allocateMemory(size ? size : 1, 1);
-    if (!s->bytes) {
-        c->cb.freeMemory(s);
-        return NULL;
-    }
-    s->tag = STATE_OBJECT;
-    s->size = size;
-    return s;
-}
-
-static void release_state(const Instance *c, State *s)
-{
-    c->cb.freeMemory(s->bytes);
-    s->tag = 0;
-    c->cb.freeMemory(s);
-}
-
+/* ------------------------------------------------------------------ FMU state (common/core.c) */
 fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate)
 {
-    Instance *c = (Instance *)comp;
-    State *s;
-    size_t size;
-    if (!c) return fmi2Error;
-    if (!FMUstate) return REFUSE(c, "fmi2GetFMUstate: FMUstate is NULL");
-    if (fit_state(c)) return REFUSE(c, "fmi2GetFMUstate: out of memory");
-    size = encode(c, NULL);
-    s = (State *)*FMUstate;
-    if (s && s->tag != STATE_OBJECT) return REFUSE(c, "fmi2GetFMUstate: *FMUstate is not a state of this FMU");
-    if (s && s->size != size) {
-        release_state(c, s);
-        s = NULL;
-    }
-    if (!s) s = new_state(c, size);
-    if (!s) return REFUSE(c, "fmi2GetFMUstate: out of memory");
-    encode(c, s->bytes);
-    *FMUstate = s;
-    return fmi2OK;
+    INSTANCE(comp);
+    return (fmi2Status)sr_get_state(c, "fmi2GetFMUstate", FMUstate);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
 {
-    Instance *c = (Instance *)comp;
-    const State *s = (const State *)FMUstate;
-    char text[MSG_SIZE], failure[MSG_SIZE];
-    sr_msg msg = {text, sizeof text};
-    int phase, initialized, failed;
-    double time;
-    double *v, *state = NULL;
-    size_t n_state = 0;
-    void *work;
-    fmi2Status status = fmi2OK;
-    if (!c) return fmi2Error;
-    if (!s || s->tag != STATE_OBJECT)
-        return REFUSE(c, "fmi2SetFMUstate refused, the instance is unchanged: not a state of this FMU");
-    v = (double *)c->cb.allocateMemory(c->m->n_vars, sizeof(double));
-    work = c->cb.allocateMemory(c->m->work_size ? c->m->work_size : 1, 1);
-    if (!v || !work)
-        status = REFUSE(c, "fmi2SetFMUstate: out of memory");
-    else if (decode(c, s->bytes, s->size, &phase, &initialized, &failed, failure, &time, v, &state, &n_state, work,
-                    &msg))
-        status = REFUSE(c, "fmi2SetFMUstate refused, the instance is unchanged: %s", text);
-    else {
-        const int rebuild = initialized && !same_parameters(c, v);
-        memcpy(c->v, v, c->m->n_vars * sizeof(double));
-        memcpy(c->good, v, c->m->n_vars * sizeof(double));
-        c->cb.freeMemory(c->state);        /* the state's, of its size */
-        c->state = state;
-        c->n_state = n_state;
-        state = NULL;
-        if (rebuild) check_parameters(c, c->v, c->work, &msg);   /* accepted by decode: rebuilt here */
-        c->phase = phase;
-        c->initialized = initialized;
-        c->failed = failed;
-        strcpy(c->failure, failure);
-        c->time = time;
-        c->nonfinite = inputs_nonfinite(c);
-        c->preview_valid = 0;
-        c->dirty = 1;
-    }
-    if (v) c->cb.freeMemory(v);
-    if (state) c->cb.freeMemory(state);
-    free_work(c, work);
-    return status;
+    INSTANCE(comp);
+    return (fmi2Status)sr_set_state(c, "fmi2SetFMUstate", FMUstate);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate)
 {
-    Instance *c = (Instance *)comp;
-    State *s;
-    if (!c) return fmi2Error;
-    if (!FMUstate || !*FMUstate) return fmi2OK;
-    s = (State *)*FMUstate;
-    if (s->tag != STATE_OBJECT) return REFUSE(c, "fmi2FreeFMUstate: not a state of this FMU");
-    release_state(c, s);
-    *FMUstate = NULL;
-    return fmi2OK;
+    INSTANCE(comp);
+    return (fmi2Status)sr_free_state(c, "fmi2FreeFMUstate", FMUstate);
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size)
 {
-    Instance *c = (Instance *)comp;
-    const State *s = (const State *)FMUstate;
-    if (!c) return fmi2Error;
-    if (!s || s->tag != STATE_OBJECT || !size) return REFUSE(c, "fmi2SerializedFMUstateSize: not a state of this FMU");
-    *size = s->size;
-    return fmi2OK;
+    INSTANCE(comp);
+    return (fmi2Status)sr_serialized_size(c, "fmi2SerializedFMUstateSize", FMUstate, size);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
 {
-    Instance *c = (Instance *)comp;
-    const State *s = (const State *)FMUstate;
-    if (!c) return fmi2Error;
-    if (!s || s->tag != STATE_OBJECT) return REFUSE(c, "fmi2SerializeFMUstate: not a state of this FMU");
-    if (!serializedState || size < s->size)
-        return REFUSE(c, "fmi2SerializeFMUstate: a buffer of %lu bytes, the state has %lu", (unsigned long)size,
-                      (unsigned long)s->size);
-    memcpy(serializedState, s->bytes, s->size);
-    return fmi2OK;
+    INSTANCE(comp);
+    return (fmi2Status)sr_serialize(c, "fmi2SerializeFMUstate", FMUstate, (unsigned char *)serializedState, size);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate)
 {
-    Instance *c = (Instance *)comp;
-    char text[MSG_SIZE], failure[MSG_SIZE];
-    sr_msg msg = {text, sizeof text};
-    int phase, initialized, failed;
-    double time;
-    double *v, *state = NULL;
-    size_t n_state = 0;
-    void *work;
-    State *s = NULL;
-    fmi2Status status = fmi2OK;
-    if (!c) return fmi2Error;
-    if (!FMUstate) return REFUSE(c, "fmi2DeSerializeFMUstate: FMUstate is NULL");
-    v = (double *)c->cb.allocateMemory(c->m->n_vars, sizeof(double));
-    work = c->cb.allocateMemory(c->m->work_size ? c->m->work_size : 1, 1);
-    if (!v || !work)
-        status = REFUSE(c, "fmi2DeSerializeFMUstate: out of memory");
-    else if (decode(c, (const unsigned char *)serializedState, size, &phase, &initialized, &failed, failure, &time,
-                    v, &state, &n_state, work, &msg))
-        status = REFUSE(c, "fmi2DeSerializeFMUstate refused: %s", text);
-    else if (!(s = new_state(c, size)))
-        status = REFUSE(c, "fmi2DeSerializeFMUstate: out of memory");
-    else {
-        memcpy(s->bytes, serializedState, size);
-        *FMUstate = s;        /* a new copy, as FMI 2.0 says (*FMUstate is not read) */
-    }
-    if (v) c->cb.freeMemory(v);
-    if (state) c->cb.freeMemory(state);
-    free_work(c, work);
-    return status;
+    INSTANCE(comp);
+    return (fmi2Status)sr_deserialize(c, "fmi2DeSerializeFMUstate", (const unsigned char *)serializedState, size,
+                                      FMUstate);
 }

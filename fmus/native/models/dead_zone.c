@@ -7,8 +7,8 @@
 #include <math.h>
 #include <stdio.h>
 
-#include "../fmi2/model.h"
-#include "DeadZoneActuator_config.h"
+#include "../common/model.h"
+#include "config/DeadZoneActuator_config.h"
 #include "controllers/kernel.c"
 
 #define N1 SR_N_tau

@@ -19,8 +19,8 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "../fmi2/model.h"
-#include "FastController_config.h"
+#include "../common/model.h"
+#include "config/FastController_config.h"
 #include "controllers/kernel.c"
 #include "plant/kernel.c"
 #include "fmus/native/controller_checks.h"

@@ -21,8 +21,8 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "../fmi2/model.h"
-#include "SpaceRobotPlant_config.h"
+#include "../common/model.h"
+#include "config/SpaceRobotPlant_config.h"
 #include "plant/kernel.c"
 #include "fmus/native/plant_checks.h"
 #include "fmus/native/pyfmt.h"

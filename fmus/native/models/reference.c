@@ -5,8 +5,8 @@
  * those of ReferenceParameters, in its order (the profile code first, ParameterTable.fields). */
 #include <math.h>
 
-#include "../fmi2/model.h"
-#include "Reference_config.h"
+#include "../common/model.h"
+#include "config/Reference_config.h"
 
 #define N1 SR_N_q_desired
 

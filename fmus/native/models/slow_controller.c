@@ -13,14 +13,15 @@
  * (state_size). v2d(0) = v2~(0) from the inputs at the first communication point (latched by the
  * first doStep; outputs read before it use the same initial state from the inputs then set, as
  * the pythonfmu FMU's outputs do). compiled_kernels is accepted and has no effect (this FMU is
- * the compiled kernel).
+ * the compiled kernel). robust_term, robust_gain, robust_width: the robust anti-dead-zone term
+ * (not in the paper; controllers/dsc.py), in sr_slow_output.
  */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
 
-#include "../fmi2/model.h"
-#include "SlowController_config.h"
+#include "../common/model.h"
+#include "config/SlowController_config.h"
 #include "controllers/kernel.c"
 #include "plant/kernel.c"
 #include "fmus/native/controller_checks.h"
@@ -146,6 +147,7 @@ static int setup(const double *v, void *work, const sr_memory *mem, sr_msg *msg)
     s.fuzzy_centre_min = v[VR_fuzzy_centre_min], s.fuzzy_centre_max = v[VR_fuzzy_centre_max];
     s.fuzzy_width = v[VR_fuzzy_width];
     s.nominal_mass_factor = v[VR_nominal_mass_factor], s.nominal_inertia_factor = v[VR_nominal_inertia_factor];
+    s.robust_term = v[VR_robust_term] != 0.0, s.robust_gain = v[VR_robust_gain], s.robust_width = v[VR_robust_width];
     for (k = 0; k < NL; k++) {
         lengths[k] = v[SR_VRS_l[k + 1]];      /* (SR_VRS_l[0] is l0) */
         rho[k] = v[SR_VRS_rho[k]];
@@ -176,6 +178,7 @@ static int setup(const double *v, void *work, const sr_memory *mem, sr_msg *msg)
     w->scratch = p;
     w->C.c1 = s.c1, w->C.c2 = s.c2, w->C.eta2 = s.eta2, w->C.beta1 = s.beta1;
     w->C.lambda1 = s.lambda1, w->C.lambda2 = s.lambda2, w->C.use_approximator = s.use_approximator;
+    w->C.robust_term = s.robust_term, w->C.robust_gain = s.robust_gain, w->C.robust_width = s.robust_width;
     for (k = 0; k < NQ; k++) ((double *)w->C.beta2)[k] = s.beta2;
     sr_nominal_plant(&plant, s.nominal_mass_factor, s.nominal_inertia_factor, &nominal, rho_nominal);
     if (rigid_model(&nominal, (double *)w->C.S, (double *)w->C.K0, (double *)w->C.Kc, (double *)w->C.Ks, mem, msg)) {

@@ -1,5 +1,6 @@
-/* The contract between the generic FMI 2.0 wrapper (fmi2Functions.c) and one model file
- * (fmus/native/models/<model>.c), in the manner of the Modelica Reference-FMUs.
+/* The contract between the generic FMI wrappers (fmi2/fmi2Functions.c, fmi3/fmi3Functions.c, both
+ * on common/core.c) and one model file (fmus/native/models/<model>.c), in the manner of the
+ * Modelica Reference-FMUs.
  *
  * The wrapper owns every variable's value: `v`, one double per value reference (the value
  * references are 0..n_vars-1; Integer and Boolean values are held exactly as doubles), plus
@@ -44,7 +45,8 @@ typedef struct {
 } sr_log;
 
 /* Memory for a model's derived data beyond `work` (sizes known only from the parameters): the
- * host's callbacks (fmi2CallbackFunctions allocateMemory, zeroed, and freeMemory). */
+ * host's callbacks in FMI 2.0 (fmi2CallbackFunctions allocateMemory, zeroed, and freeMemory), calloc
+ * and free in FMI 3.0. */
 typedef struct {
     void *(*alloc)(size_t nobj, size_t size);
     void (*free)(void *obj);
