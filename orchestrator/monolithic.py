@@ -94,16 +94,18 @@ class MonolithicResult:
     def delta(self):
         return self.x[:, self.n_q:]
 
-    def max_abs_error(self, t0: float, t1: float | None = None) -> np.ndarray:
-        """max |e| per coordinate over t in [t0, t1] (the paper's bounds are over [18, 20] s)."""
+    def _max_abs(self, x: np.ndarray, t0: float, t1: float | None) -> np.ndarray:
         t1 = self.t[-1] if t1 is None else t1
         sel = (self.t >= t0 - 1e-12) & (self.t <= t1 + 1e-12)
-        return np.max(np.abs(self.error[sel]), axis=0)
+        return np.max(np.abs(x[sel]), axis=0)
+
+    def max_abs_error(self, t0: float, t1: float | None = None) -> np.ndarray:
+        """max |e| per coordinate over t in [t0, t1] (the paper's bounds: table1.SCORE_WINDOW)."""
+        return self._max_abs(self.error, t0, t1)
 
     def max_abs_delta(self, t0: float, t1: float | None = None) -> np.ndarray:
-        t1 = self.t[-1] if t1 is None else t1
-        sel = (self.t >= t0 - 1e-12) & (self.t <= t1 + 1e-12)
-        return np.max(np.abs(self.delta[sel]), axis=0)
+        """max |delta| per flexible coordinate over t in [t0, t1]."""
+        return self._max_abs(self.delta, t0, t1)
 
 
 class ClosedLoop:
@@ -277,16 +279,16 @@ def _final(sol, loop, t_start, t_stop, y0, cfg):
 # ---------------------------------------------------------------------------------------------
 # The study of the values the paper leaves out (docs/chosen_values.md): one 20 s run per case.
 def study_case(name: str, arrangement: str | None = "joint_command", b=(5.0, 5.0), approximator=True,
-               t_end: float = 20.0, **slow_kw) -> dict:
-    """One monolithic run; returns the paper's metric max |e| over [18, 20] s and more."""
+               t_end: float = table1.STOP_TIME, **slow_kw) -> dict:
+    """One monolithic run; returns the paper's metric max |e| over its window (table1.SCORE_WINDOW) and more."""
     dz = None if arrangement is None else DeadZoneParameters(
         b_l=tuple(-x for x in b), b_r=tuple(b), m_l=(1.0,) * len(b), m_r=(1.0,) * len(b), arrangement=arrangement)
     cfg = MonolithicConfig(slow=SlowControllerParameters(use_approximator=approximator, **slow_kw),
                            dead_zone=dz, t_end=t_end)
     r = simulate(cfg)
     late = r.t >= 15.0
-    return dict(name=name, success=r.success, wall=r.wall_time, e18=r.max_abs_error(18.0, 20.0),
-                rms15=np.sqrt(np.mean(r.error[late] ** 2, axis=0)), delta18=r.max_abs_delta(18.0, 20.0).max(),
+    return dict(name=name, success=r.success, wall=r.wall_time, e18=r.max_abs_error(*table1.SCORE_WINDOW),
+                rms15=np.sqrt(np.mean(r.error[late] ** 2, axis=0)), delta18=r.max_abs_delta(*table1.SCORE_WINDOW).max(),
                 result=r)
 
 
@@ -301,15 +303,16 @@ STUDY_CASES = {
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="monolithic closed-loop runs of the study (20 s each)")
+    ap = argparse.ArgumentParser(description=f"monolithic closed-loop runs of the study ({table1.STOP_TIME:g} s each)")
     ap.add_argument("--cases", nargs="*", default=list(STUDY_CASES), help="names from STUDY_CASES")
     args = ap.parse_args(argv)
     np.set_printoptions(precision=2, floatmode="fixed")
-    print(f"{'case':28s} {'wall s':>7s}  max|e| over [18, 20] s (base, joint 1, joint 2) rad")
+    t0, t1 = table1.SCORE_WINDOW
+    print(f"{'case':28s} {'wall s':>7s}  max|e| over [{t0:g}, {t1:g}] s (base, joint 1, joint 2) rad")
     for name in args.cases:
         c = study_case(name, **STUDY_CASES[name])
         e = "  ".join(f"{v:.2e}" for v in c["e18"])
-        print(f"{name:28s} {c['wall']:7.1f}  {e}   rms[15,20] {'  '.join(f'{v:.1e}' for v in c['rms15'])}"
+        print(f"{name:28s} {c['wall']:7.1f}  {e}   rms[15,{t1:g}] {'  '.join(f'{v:.1e}' for v in c['rms15'])}"
               f"   max|delta| {c['delta18']:.1e}", flush=True)
 
 

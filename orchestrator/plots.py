@@ -10,10 +10,12 @@ import numpy as np
 
 import matplotlib
 
+from plant.table1 import SCORE_WINDOW
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-COLORS = {"wAFA": "tab:blue", "woAFA": "tab:red"}
+COLORS = {"wAFA": "tab:blue", "woAFA": "tab:red", "wAFA_robust": "tab:green"}   # (the robust term: ours)
 COORD = ["base attitude q0", "joint angle q1", "joint angle q2"]
 MODES = [("xi1_1", "first mode of link B1", 9), ("xi1_2", "second mode of link B1", 10),
          ("xi2_1", "first mode of link B2", 11), ("xi2_2", "second mode of link B2", 12)]
@@ -24,7 +26,8 @@ def has(r, name) -> bool:
     return r is not None and name in r.names
 
 
-def _finish(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write at DPI and close `fig` (the report's figures and a sweep's); the path."""
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -46,10 +49,10 @@ def tracking(results: Dict[str, object], i: int, path: Path, fig_no: int) -> Pat
     ax.set_title(f"Fig. {fig_no} equivalent: tracking of the {COORD[i]}")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return _finish(fig, path)
+    return save_figure(fig, path)
 
 
-def errors(r, variant: str, path: Path, fig_no: int, window=(18.0, 20.0)) -> Path:
+def errors(r, variant: str, path: Path, fig_no: int, window=SCORE_WINDOW) -> Path:
     """Figs. 7-8: e = q - q_d for the three coordinates, with the enlarged last seconds beside
     (the paper's partial enlarged view)."""
     fig, axes = plt.subplots(3, 2, figsize=(10, 7), gridspec_kw={"width_ratios": [2, 1]})
@@ -69,7 +72,7 @@ def errors(r, variant: str, path: Path, fig_no: int, window=(18.0, 20.0)) -> Pat
     axes[2, 0].set_xlabel("t (s)")
     axes[2, 1].set_xlabel("t (s)")
     fig.suptitle(f"Fig. {fig_no} equivalent: tracking errors of DSC-{variant}")
-    return _finish(fig, path)
+    return save_figure(fig, path)
 
 
 def signal_pair(results, name: str, ylabel: str, title: str, path: Path) -> Path:
@@ -83,7 +86,7 @@ def signal_pair(results, name: str, ylabel: str, title: str, path: Path) -> Path
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return _finish(fig, path)
+    return save_figure(fig, path)
 
 
 def torques(r, variant: str, path: Path, fig_no: int) -> Path:
@@ -113,10 +116,10 @@ def torques(r, variant: str, path: Path, fig_no: int) -> Path:
         ax.legend(fontsize=7, loc="lower right", ncol=3)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"Fig. {fig_no} equivalent: control torques of DSC-{variant}")
-    return _finish(fig, path)
+    return save_figure(fig, path)
 
 
-def all_figures(results: Dict[str, object], out_dir: Path, window=(18.0, 20.0)) -> List[Path]:
+def all_figures(results: Dict[str, object], out_dir: Path, window=SCORE_WINDOW) -> List[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []

@@ -31,6 +31,7 @@ from typing import Dict, Optional
 import numpy as np
 
 from controllers import chosen_values as cv
+from plant.table1 import SCORE_WINDOW
 
 from . import plots
 from .loop import INSTANCES, components
@@ -38,6 +39,10 @@ from .metrics import COORDS, FLEX, trajectory_metrics
 from .runs import write_atomic
 
 VARIANTS = ("wAFA", "woAFA")
+# DSC-wAFA with the robust anti-dead-zone term (controllers/dsc.py): ours, NOT the paper's; the
+# report puts it beside the paper's two in a section of its own, with the torque it costs.
+ROBUST = "wAFA_robust"
+ALL_VARIANTS = VARIANTS + (ROBUST,)
 FLEX_LABEL = {"xi1_1": "B1 mode 1", "xi1_2": "B1 mode 2", "xi2_1": "B2 mode 1", "xi2_2": "B2 mode 2",
               "chi": "base spring chi"}
 TORQUES = {"tau": "actuator.tau", "tau_c": "slow_controller.tau_c", "tau_f": "fast_controller.tau_f"}
@@ -52,12 +57,12 @@ PAPER = {
 AGREE_FACTOR = 3.0      # "same order" if within this factor of the paper's value
 
 
-def _window(r, t0=18.0, t1=20.0):
-    """The paper's [18, 20] s, or the last 2 s of a shorter run."""
-    T = float(r.time[-1]) if len(r.time) else 0.0
+def _window(r, window=SCORE_WINDOW):
+    """The paper's window (table1.SCORE_WINDOW, [18, 20] s), or a shorter run's last as long."""
+    (t0, t1), T = window, float(r.time[-1]) if len(r.time) else 0.0
     if T + 1e-9 >= t1:
         return (t0, t1), True
-    return (max(0.0, T - 2.0), T), False
+    return (max(0.0, T - (t1 - t0)), T), False
 
 
 def metrics(r) -> dict:
@@ -201,6 +206,32 @@ def _explanations(m: Dict[str, dict], meta: dict) -> list:
     return lines
 
 
+def _robust_section(m: Dict[str, dict], meta: dict, wlabel: str) -> list:
+    """The three slow-controller variants side by side (only when the robust run was asked for:
+    it is in the results or failed): max |e| and RMS per coordinate, and the applied joint
+    torques' cost (RMS and reversals per second over the window, peak over the run)."""
+    if ROBUST not in m and ROBUST not in meta.get("errors", {}):
+        return []
+    L = [f"## The three slow controllers side by side (DSC-{ROBUST}: the robust anti-dead-zone term, ours, "
+         "not the paper's)", "",
+         f"max |e| / RMS e over {wlabel} (rad); applied torque tau (Eq. 21) per joint: RMS over the window, "
+         "peak over the run (N m), sign reversals per second over the window.", "",
+         "| variant | " + " | ".join(f"{c} max / RMS" for c in COORDS) + " | joint 1 tau RMS, peak, rev/s | "
+         "joint 2 tau RMS, peak, rev/s |", "|---" * (len(COORDS) + 3) + "|"]
+    for v in ALL_VARIANTS:
+        if v not in m:
+            L.append(f"| DSC-{v} | " + " | ".join(["-"] * (len(COORDS) + 2)) + " |")
+            continue
+        x, tq = m[v], m[v]["torque"]["tau"]
+        row = [f"DSC-{v}"] + [f"{_f(x['e_max'][i])} / {_f(x['e_rms'][i])}" for i in range(len(COORDS))]
+        row += [f"{_f(tq['rms_window'][j], '{:.3g}')}, {_f(tq['peak'][j], '{:.3g}')}, "
+                f"{_f(tq['reversals_per_s'][j], '{:.3g}')}" for j in (1, 2)]
+        L.append("| " + " | ".join(row) + " |")
+    L += ["", f"(paper DSC-wAFA bounds: {', '.join(_f(x) for x in PAPER['e_max']['wAFA'])} rad; the robust term "
+          "and its stable-step analysis: docs/fidelity.md)", ""]
+    return L
+
+
 def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict] = None) -> Path:
     """Figures, metrics.json and report.md in out_dir (module docstring); returns report.md.
     metrics.json and report.md are written atomically (runs.write_atomic), report.md last."""
@@ -209,7 +240,7 @@ def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict]
     meta = dict(meta or {})
     results = {v: r for v, r in results.items() if r is not None and len(r.time)}
     m = {v: metrics(r) for v, r in results.items()}
-    window = next(iter(m.values()))["window"] if m else [18.0, 20.0]
+    window = next(iter(m.values()))["window"] if m else list(SCORE_WINDOW)
     figs = plots.all_figures(results, out_dir, tuple(window))
     metrics_json = json.dumps({"ours": m, "paper": PAPER, "meta": meta}, indent=2, default=str)
     write_atomic(out_dir / "metrics.json", lambda f: f.write(metrics_json))
@@ -234,7 +265,8 @@ def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict]
         if info.get("parameters"):
             L.append(f"- DSC-{v} parameters: `{json.dumps(info['parameters'], default=str)}`")
     full = all(x["window_is_paper"] for x in m.values()) if m else False
-    wlabel = "[18, 20] s" if full else f"[{window[0]:.3g}, {window[1]:.3g}] s (the runs are shorter than 20 s: last 2 s)"
+    (p0, p1), wlabel = SCORE_WINDOW, f"[{window[0]:.3g}, {window[1]:.3g}] s"
+    wlabel += "" if full else f" (the runs are shorter than {p1:g} s: last {p1 - p0:g} s)"
     L += ["", f"## Tracking errors, max |e| over {wlabel} (rad)", "",
           "| coordinate | paper wAFA | ours wAFA | | paper woAFA | ours woAFA | |", "|---|---|---|---|---|---|---|"]
     for i, c in enumerate(COORDS):
@@ -272,7 +304,9 @@ def write_report(results: Dict[str, object], out_dir: Path, meta: Optional[dict]
                 row += [_f(t["rms"][i], "{:.3g}") if t else "-", _f(t["rms_window"][i], "{:.3g}") if t else "-"]
             L.append("| " + " | ".join(row) + " |")
     L += ["", "(the paper shows the torques but gives no numbers: they 'converge to zero' with DSC-wAFA and "
-          "oscillate with DSC-woAFA.)", "", "## Where we differ from the paper, and why", ""]
+          "oscillate with DSC-woAFA.)", ""]
+    L += _robust_section(m, meta, wlabel)
+    L += ["## Where we differ from the paper, and why", ""]
     L += _explanations(m, meta)
     L += ["", "## Figures", ""]
     L += [f"- ![{p.stem}]({p.name})" for p in figs]

@@ -7,14 +7,17 @@ validate) in orchestrator/ssp.py; their names are importable from here too.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Dict, List, Mapping, Optional, Sequence
 
 from fmpy import read_model_description
 
 from .errors import SystemSpecError
+from .fmu import read_fmu
 # overrides.py and ssp.py hold these; re-exported so that `from orchestrator.system import ...` keeps working
 from .overrides import (INTEGER_RANGE, KIND_NAMES, _kind, apply_overrides, check_value, parse_assignment,
                         plant_parameter_names, typed_value, with_plant_copies)
@@ -30,7 +33,9 @@ __all__ = ["SystemSpecError", "Connection", "SystemSpec", "SSD_NS", "PLANT_MODEL
            "write_ssd", "validate_ssd", "pack_ssp", "ssd_of", "write_ssp"]
 
 PLANT_MODEL = "SpaceRobotPlant"
-DEFAULT_STOP_TIME = 20.0     # the paper's horizon, for an SSP without a DefaultExperiment stop time
+# The paper's horizon (plant/table1.py STOP_TIME, equal by tests/test_report.py: plant/ is not
+# imported here, it adds 2-3 s to every command's start), for an SSP without a stop time.
+DEFAULT_STOP_TIME = 20.0
 
 
 @dataclass(frozen=True)
@@ -129,7 +134,6 @@ class SystemSpec:
     # -------------------------------------------------------------- changing a system (scripts)
     def copy(self) -> "SystemSpec":
         """A copy that can be changed without changing this one (the FMU files are shared)."""
-        import dataclasses
         return dataclasses.replace(self, components=dict(self.components), connections=list(self.connections),
                                    parameters={k: dict(v) for k, v in self.parameters.items()})
 
@@ -161,8 +165,6 @@ class SystemSpec:
         --------
         >>> mine = orchestrator.load_system("practical_wAFA").replace("actuator", "my/DeadZoneActuator.fmu")
         """
-        from types import SimpleNamespace
-        from .fmu import read_fmu
         if instance not in self.components:
             raise SystemSpecError(f"replace({instance!r}): no instance {instance!r} "
                                   f"(instances: {', '.join(self.components)})")

@@ -33,3 +33,4 @@ Q_DESIRED = (-pi / 4, pi / 2, pi / 3)                     # rad, q_d
 Q_INITIAL = (-pi / 4 - 0.1, pi / 2 + 0.2, pi / 3 + 0.3)   # rad, q(0)
 CHI_INITIAL = 0.0                                         # m, chi(0)
 STOP_TIME = 20.0                                          # s
+SCORE_WINDOW = (18.0, 20.0)                               # s, the window of the paper's error bounds (Figs. 7-8)

@@ -14,11 +14,12 @@ from controllers.dead_zone import DeadZoneParameters, actuator_output
 from controllers.dsc import SlowController, SlowControllerParameters
 from controllers.lqr import FastController
 from controllers.reference import Reference, ReferenceParameters
+from fmus.registry import FMUS
 from plant import table1
 from tests.fmu_runner import FmuDriver, open_fmu
 
 REPO = Path(__file__).resolve().parent.parent
-ALL_FMUS = ["SpaceRobotPlant", "Reference", "SlowController", "FastController", "DeadZoneActuator"]
+ALL_FMUS = [e.model for e in FMUS]
 
 
 @pytest.mark.parametrize("name", ALL_FMUS)

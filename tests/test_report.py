@@ -57,6 +57,14 @@ def test_short_run_uses_its_last_two_seconds():
     assert m["window"] == [3.0, 5.0] and not m["window_is_paper"]
 
 
+def test_the_paper_horizon_is_table1s():
+    """system.py keeps the paper's stop time without importing plant/ (every command's start):
+    it must stay Table 1's, as the report's window ends there."""
+    from orchestrator.system import DEFAULT_STOP_TIME
+    from plant import table1
+    assert DEFAULT_STOP_TIME == table1.STOP_TIME == table1.SCORE_WINDOW[1]
+
+
 def test_write_report_files_and_content(tmp_path):
     res = {"wAFA": synthetic((1e-3, 1e-2, 1e-2)), "woAFA": synthetic((1e-4, 2.6e-2, 1.3e-2))}
     meta = {"runs": {"wAFA": {"step": 5e-5, "algorithm": "gauss-seidel", "wall_time_s": 12.0},

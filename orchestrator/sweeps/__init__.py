@@ -16,11 +16,7 @@ point cache), engine.py (Dask), run.py (the sweep and its table), summary.py, pl
 """
 import importlib
 
-__all__ = ["SweepSpecError", "SweepEngineError", "SweepInterrupted", "SweepSpec", "SweepOutcome", "Point",
-           "Distribution", "load_spec", "parse_spec", "design", "spec_path", "make_task", "evaluate",
-           "metric_columns", "run_sweep", "connect", "code_version", "worker_code_version", "ssp_version",
-           "write_summary", "write_plots", "Progress", "ALLOWED_FAILURES", "APPROXIMATOR_KEY", "RECORD", "register"]
-
+# The public names, each with its module.
 _HOME = {"SweepSpecError": "spec", "SweepSpec": "spec", "Point": "spec", "Distribution": "spec", "design": "spec",
          "spec_path": "spec", "APPROXIMATOR_KEY": "spec", "load_spec": "parse", "parse_spec": "parse",
          "evaluate": "evaluation", "metric_columns": "evaluation", "RECORD": "evaluation",
@@ -28,6 +24,7 @@ _HOME = {"SweepSpecError": "spec", "SweepSpec": "spec", "Point": "spec", "Distri
          "SweepEngineError": "engine", "connect": "engine", "ALLOWED_FAILURES": "engine",
          "SweepInterrupted": "run", "SweepOutcome": "run", "run_sweep": "run", "Progress": "run",
          "write_summary": "summary", "write_plots": "plots", "register": "cli"}
+__all__ = list(_HOME)
 
 
 def __getattr__(name):

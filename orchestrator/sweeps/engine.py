@@ -1,19 +1,12 @@
 """The Dask engine: `connect` gives a client of a new LocalCluster or of a running cluster (probed
 first, `probe_scheduler`), its workers prepared by our plugins; `compute` submits the points and
-hands each result back as it finishes.
-
-A LocalCluster has one single-threaded worker process per core (Dask's CPU count, which honours
-cgroup quotas; pythonfmu runs every FMU of a process in one interpreter). The SSP of a
-co-simulation travels with the tasks: a task of its own holds the bytes (a lost copy is
-recomputed from it), and each worker keeps it in its own local directory (a worker plugin), so
-a worker needs the installed project, never our build folder. A worker process that dies is
-replaced by its nanny and its point retried once (`allowed-failures`); dying again is a failed
-point (KilledWorker), as is a point the engine lost: neither is cached."""
+hands each result back as it finishes. How and why (one single-threaded worker process per core,
+the SSP in each worker's local directory, a dead worker's point retried once, then failed and
+not cached): docs/sweeps.md, "How it runs"."""
 from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import signal
 import socket
 import struct
@@ -232,7 +225,7 @@ def compute(client, tasks: Sequence[dict], ssp: Optional[bytes], ssp_token: Opti
                                   pure=False)] = t
         for f in as_completed(list(futures)):
             t = futures.pop(f)
-            lost = {**empty_row(t["kind"]), "status": "failed", "wall_s": math.nan}
+            lost = empty_row(t["kind"])
             try:
                 finished(t, f.result(), False)
             except KilledWorker as exc:

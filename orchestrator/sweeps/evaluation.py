@@ -51,9 +51,9 @@ def metric_columns(kind: str) -> List[str]:
     return list(STABLE_STEP_COLUMNS) if kind == "stable-step" else list(COLUMNS)
 
 
-def empty_row(kind: str) -> dict:
-    """A row without results: NaN metrics (`diverged` false)."""
-    row = {c: math.nan for c in metric_columns(kind)}
+def empty_row(kind: str, status: str = "failed", error: str = "") -> dict:
+    """A row without results: its status and error, NaN wall time and metrics (`diverged` false)."""
+    row = {"status": status, "error": error, "wall_s": math.nan, **{c: math.nan for c in metric_columns(kind)}}
     if "diverged" in row:
         row["diverged"] = False
     return row

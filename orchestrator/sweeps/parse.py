@@ -11,7 +11,7 @@ from typing import Dict, Iterable, Mapping, Optional
 from .. import scenarios
 from ..errors import SystemSpecError
 from ..loop import parameter_kinds
-from ..master import ALGORITHMS
+from ..master import ALGORITHMS, whole_steps
 from ..overrides import KIND_NAMES, check_value
 from .spec import KINDS, SETTINGS, SPECIAL_KEYS, TABLES, TOP_KEYS, Distribution, KindRule, SweepSpec, SweepSpecError, \
     SettingsContext, is_number
@@ -184,7 +184,7 @@ class _Checker:
         if kind == "step" and not (is_number(v) and v > 0):
             raise SweepSpecError(f"{w}: must be a step > 0 in s")
         stop = self.spec.stop_time
-        if kind == "step" and stop is not None and abs(stop / v - round(stop / v)) > 1e-9 * max(1.0, stop / v):
+        if kind == "step" and stop is not None and whole_steps(stop, v) is None:
             raise SweepSpecError(f"{w}: does not divide stop_time {stop:g} ({stop / v:.6g} steps)")
         return v
 
@@ -268,7 +268,7 @@ class _Checker:
             kind = self.claim(key, "follow")
             if kind in SPECIAL_KEYS:
                 raise SweepSpecError(f"{self.where}: [follow] {key!r}: only a parameter can follow another key")
-            design_keys = list(spec.points[0] if spec.points else []) + list(spec.grid) + list(spec.random)
+            design_keys = [k for k in spec.columns if k not in spec.follow]
             if source not in design_keys:
                 raise SweepSpecError(f"{self.where}: [follow] {key!r} = {source!r}: not a key of [grid], [random] or "
                                      f"[[points]]" + _suggest(str(source), design_keys))

@@ -14,6 +14,7 @@ import numpy as np
 from matplotlib.colors import LogNorm
 
 from ..metrics import COORDS
+from ..plots import save_figure
 from ..report import PAPER
 from .spec import SweepSpec
 from .summary import fmt, groups, main_metrics, numeric_axes, pairs, paper_comparison, stable_step_cells, step_text
@@ -72,6 +73,15 @@ def _metric_label(m: str) -> str:
     return f"max |e_{m[-1]}| over window (rad)" if m.startswith("e_max_") else m
 
 
+def _paper_lines(line, m: str, **style) -> None:
+    """The paper's max |e| of both controllers as lines (`line`: ax.axhline or ax.axvline) on a
+    max |e| metric's axis."""
+    if m.startswith("e_max_"):
+        i = COORDS.index(m[len("e_max_"):])
+        for v, ls in (("wAFA", ":"), ("woAFA", "--")):
+            line(PAPER["e_max"][v][i], ls=ls, label=f"paper DSC-{v}", **style)
+
+
 def _log_ok(values) -> bool:
     """Positive values spanning some range: a log axis."""
     v = np.asarray(values, float)
@@ -85,10 +95,7 @@ def _plot_lines(spec, ok, key, metrics, path):
         for label, sub in groups(spec, ok):
             s = sub.groupby(key)[m].median().sort_index()
             ax.plot(s.index.to_numpy(float), s.to_numpy(float), "o-", ms=3, label=label)
-        if m.startswith("e_max_") and spec.kind != "stable-step":
-            i = COORDS.index(m[len("e_max_"):])
-            for v, ls in (("wAFA", ":"), ("woAFA", "--")):
-                ax.axhline(PAPER["e_max"][v][i], color="gray", ls=ls, lw=0.8, label=f"paper DSC-{v}")
+        _paper_lines(ax.axhline, m, color="gray", lw=0.8)
         if _log_ok(ok[m]):
             ax.set_yscale("log")
         ax.set_xlabel(key)
@@ -96,7 +103,7 @@ def _plot_lines(spec, ok, key, metrics, path):
         ax.grid(alpha=0.3)
     axs[0][0].legend(fontsize=7)
     fig.suptitle(f"{spec.name}: {spec.kind} of {spec.scenario}", fontsize=9)
-    return _save_fig(fig, path)
+    return save_figure(fig, path)
 
 
 def _plot_heatmaps(spec, ok, axes, m, path):
@@ -125,7 +132,7 @@ def _plot_heatmaps(spec, ok, axes, m, path):
                         color="k" if 0.299 * shade[0] + 0.587 * shade[1] + 0.114 * shade[2] > 0.5 else "w")
         fig.colorbar(im, ax=ax, label=_metric_label(m) + (" (cells: ms)" if m == "stable_step" else ""))
     fig.suptitle(f"{spec.name}: {_metric_label(m)}", fontsize=9)
-    return _save_fig(fig, path)
+    return save_figure(fig, path)
 
 
 def _plot_histograms(spec, ok, metrics, path):
@@ -137,17 +144,14 @@ def _plot_histograms(spec, ok, metrics, path):
         bins = np.geomspace(vals.min(), vals.max(), 30) if log else 30
         for label, sub in groups(spec, ok):
             ax.hist(sub[m].to_numpy(float), bins=bins, alpha=0.55, label=label)
-        if m.startswith("e_max_"):
-            i = COORDS.index(m[len("e_max_"):])
-            for v, ls in (("wAFA", ":"), ("woAFA", "--")):
-                ax.axvline(PAPER["e_max"][v][i], color="k", ls=ls, lw=0.9, label=f"paper DSC-{v}")
+        _paper_lines(ax.axvline, m, color="k", lw=0.9)
         if log:
             ax.set_xscale("log")
         ax.set_xlabel(_metric_label(m))
         ax.set_ylabel("points")
     axs[0][0].legend(fontsize=7)
     fig.suptitle(f"{spec.name}: {spec.samples} random samples", fontsize=9)
-    return _save_fig(fig, path)
+    return save_figure(fig, path)
 
 
 def _plot_scatter(spec, ok, m, path):
@@ -171,7 +175,7 @@ def _plot_scatter(spec, ok, m, path):
     axs[0][0].set_ylabel(_metric_label(m), fontsize=7)
     axs[0][0].legend(fontsize=6)
     fig.suptitle(f"{spec.name}: {_metric_label(m)} against each random key", fontsize=9)
-    return _save_fig(fig, path)
+    return save_figure(fig, path)
 
 
 def _plot_pairs(paired, path):
@@ -195,12 +199,5 @@ def _plot_pairs(paired, path):
     axs[0][0].legend(fontsize=7)
     fig.suptitle("DSC-wAFA against DSC-woAFA, point by point (below the diagonal: wAFA better; "
                  "below the dotted line: within the paper's bound)", fontsize=8)
-    return _save_fig(fig, path)
-
-
-def _save_fig(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 

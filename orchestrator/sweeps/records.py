@@ -9,45 +9,39 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 from typing import Dict, List, Optional
 
-from ..provenance import REPO, archive_digest
+from ..provenance import REPO, archive_digest, files_digest, source_files
+from ..runs import write_atomic
 from .spec import Point, SweepSpec
 
-__all__ = ["REPO", "code_files", "code_version", "worker_code_version", "ssp_version", "make_task", "load_cached",
+__all__ = ["code_files", "code_version", "worker_code_version", "ssp_version", "make_task", "load_cached",
            "save"]
 
-_CODE_PACKAGES = ("plant", "controllers", "fmus", "orchestrator")
-_CODE_SUFFIXES = (".py", ".c", ".h", ".ssd")
 # Modules that cannot change a point's result: the command line, figures, external hosts, and of
 # this package everything but the evaluation module (the client's spec, engine, tables, summary).
 _PRESENTATION = ("orchestrator/cli.py", "orchestrator/plots.py", "orchestrator/hosts.py")
 _SWEEPS, _EVALUATION = "orchestrator/sweeps/", "orchestrator/sweeps/evaluation.py"
 _worker_code: Dict[str, str] = {}
+# An SSP's version: a digest of its content (every member, the FMUs' members recursively, zip
+# timestamps aside).
+ssp_version = archive_digest
+
+
+def _client_only(rel: str) -> bool:
+    return rel in _PRESENTATION or (rel.startswith(_SWEEPS) and rel != _EVALUATION)
 
 
 def code_files() -> List[str]:
-    """The sources of the code version, relative to the repository: every .py, .c, .h, .ssd file
-    of plant/, controllers/, fmus/, orchestrator/, except the presentation modules."""
-    out = []
-    for pkg in _CODE_PACKAGES:
-        for p in sorted((REPO / pkg).rglob("*")):
-            rel = p.relative_to(REPO).as_posix()
-            if p.suffix not in _CODE_SUFFIXES or "__pycache__" in p.parts or rel in _PRESENTATION or \
-                    (rel.startswith(_SWEEPS) and rel != _EVALUATION):
-                continue
-            out.append(rel)
-    return out
+    """The sources of the code version, relative to the repository: the code files of plant/,
+    controllers/, fmus/, orchestrator/ (provenance.py `source_files`) but the presentation modules."""
+    return [p.relative_to(REPO).as_posix() for p in source_files(skip=_client_only)]
 
 
 def code_version() -> str:
-    """A hash of `code_files` as they are on disk now (a dirty tree counts): 16 hex digits."""
-    h = hashlib.sha256()
-    for rel in code_files():
-        h.update(rel.encode() + b"\0" + hashlib.sha256((REPO / rel).read_bytes()).digest())
-    return h.hexdigest()[:16]
+    """A digest of `code_files` as they are on disk now (a dirty tree counts): 16 hex digits."""
+    return files_digest(source_files(skip=_client_only))[:16]
 
 
 def worker_code_version() -> str:
@@ -56,12 +50,6 @@ def worker_code_version() -> str:
     if "v" not in _worker_code:
         _worker_code["v"] = code_version()
     return _worker_code["v"]
-
-
-def ssp_version(data: bytes) -> str:
-    """A hash of an SSP's content (orchestrator/provenance.py `archive_digest`: every member, the
-    FMUs' members recursively, zip timestamps aside)."""
-    return archive_digest(data)
 
 
 def make_task(spec: SweepSpec, point: Point, code: str, fmu: Optional[str], ssp_token: Optional[str]) -> dict:
@@ -115,8 +103,8 @@ def load_cached(cache: Path, key: str) -> Optional[dict]:
 
 
 def save(cache: Path, key: str, task: dict, row: dict) -> None:
-    """Write a finished point to the cache folder atomically (its task without the SSP token)."""
-    tmp = cache / f".{key}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps({"key": key, "task": {k: v for k, v in task.items() if k != "ssp_token"}, "row": row},
-                              default=str))
-    os.replace(tmp, cache / f"{key}.json")
+    """Write a finished point to the cache folder atomically (runs.py `write_atomic`; its task
+    without the SSP token)."""
+    text = json.dumps({"key": key, "task": {k: v for k, v in task.items() if k != "ssp_token"}, "row": row},
+                      default=str)
+    write_atomic(cache / f"{key}.json", lambda f: f.write(text))

@@ -15,6 +15,7 @@ from typing import Dict, List, Optional
 import pandas as pd
 from dask.base import tokenize
 
+from .. import scenarios
 from ..errors import SweepInterrupted
 from ..runs import build
 from . import engine
@@ -117,7 +118,6 @@ def resolve_ssp(spec: SweepSpec, build_dir: Path, build_fmus: bool) -> Optional[
         return spec.ssp_path
     if build_fmus:
         build(Path(build_dir), quiet=True)
-    from .. import scenarios
     path = scenarios.ssp_folder(Path(build_dir) / "ssp", spec.fmus) / f"{spec.scenario}.ssp"
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found (run `spacerobot build`, or sweep without --no-build)")
@@ -207,8 +207,7 @@ def results_table(spec: SweepSpec, tasks, points, rows: Dict[str, dict], lost: D
     metrics and its key; a point neither finished nor lost is "not run"."""
     records = []
     for t, p in zip(tasks, points):
-        row = rows.get(t["key"]) or lost.get(t["key"]) or \
-            {**empty_row(spec.kind), "status": "not run", "error": "interrupted", "wall_s": math.nan}
+        row = rows.get(t["key"]) or lost.get(t["key"]) or empty_row(spec.kind, "not run", "interrupted")
         rec = {k: p.values[k] for k in spec.columns}
         if spec.random:
             rec["sample"] = p.sample

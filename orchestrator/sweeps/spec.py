@@ -15,7 +15,7 @@ import numpy as np
 
 from ..master import ALGORITHMS
 from ..runs import FMU_KINDS
-from ..errors import SweepSpecError, SystemSpecError
+from ..errors import SweepSpecError
 
 __all__ = ["SweepSpecError", "KindRule", "KINDS", "SETTINGS", "Distribution", "SweepSpec", "Point", "design", "spec_path",
            "STUDIES_DIR", "APPROXIMATOR_KEY"]
@@ -38,8 +38,6 @@ KINDS = {"cosimulation": KindRule(("stop_time", "window", "step", "algorithm", "
          "monolithic": KindRule(("stop_time", "window", "output_interval")),
          "stable-step": KindRule(("algorithm",))}
 TABLES = ("set", "points", "grid", "random", "follow")          # the design tables, in the order they are read
-TOP_KEYS = ("description", "scenario", "kind", "stop_time", "step", "algorithm", "window", "output_interval",
-            "fmus", "set", "grid", "random", "points", "follow")
 SPECIAL_KEYS = {"step": "communication step", "algorithm": "master algorithm"}       # design keys of the master
 
 
@@ -106,6 +104,7 @@ SETTINGS: Dict[str, Callable[[SettingsContext], object]] = {
     "algorithm": _algorithm,
     "fmus": _fmus,
 }
+TOP_KEYS = ("description", "scenario", "kind", *SETTINGS, *TABLES)
 
 
 @dataclass(frozen=True)

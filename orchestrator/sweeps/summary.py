@@ -10,6 +10,8 @@ from typing import List, Optional, Sequence
 
 import numpy as np
 
+from plant.table1 import SCORE_WINDOW
+
 from ..metrics import COORDS, FLEX
 from ..report import AGREE_FACTOR, PAPER
 from .spec import APPROXIMATOR_KEY, SweepSpec
@@ -228,10 +230,10 @@ def _paper_section(spec, t) -> List[str]:
     if c is None:
         return []
     bw, bwo = PAPER["e_max"]["wAFA"], PAPER["e_max"]["woAFA"]
-    pct = lambda x: f"{100 * x:.0f} %"
+    pct, (p0, p1) = (lambda x: f"{100 * x:.0f} %"), SCORE_WINDOW
     L = ["## DSC-wAFA against DSC-woAFA, and the paper's claims", "",
          f"{c['pairs']} pairs (the same other design values, both ok); max |e| over the window "
-         f"[{spec.window[0]:g}, {spec.window[1]:g}] s. Paper, over [18, 20] s: DSC-wAFA "
+         f"[{spec.window[0]:g}, {spec.window[1]:g}] s. Paper, over [{p0:g}, {p1:g}] s: DSC-wAFA "
          f"within {', '.join(map(str, bw))} rad; DSC-woAFA {', '.join(map(str, bwo))} rad, joints not converging.", "",
          "| | base q0 | joint q1 | joint q2 | both joints |", "|---|---|---|---|---|",
          "| DSC-wAFA has the smaller max abs e | " + " | ".join(pct(x) for x in c["better"])

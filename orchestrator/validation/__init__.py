@@ -1,49 +1,14 @@
-"""Component validation kit: reference results inside every FMU, and `spacerobot validate`.
+"""Component validation kit: reference results inside every FMU, and `spacerobot validate`
+(docs/validation.md: the files under `extra/validation/`, the inputs of each FMU, the
+tolerances and why a pointwise comparison rather than `fmpy.util.validate_result`).
 
-What the build puts into each FMU, under `extra/validation/` (FMI 2.0 allows an `extra/`
-folder; every entry the FMU had stays byte-identical and in order, the files are appended):
+The expected outputs come from the FMU itself at its default parameters on its numpy reference
+path (`compiled_kernels` false), driven by `run_fmu`, which is also what `validate` runs.
 
-    <Model>_in.csv          inputs: `time` first, then the FMU's inputs (FMU-description order),
-                            one row per communication point t_k = k h (h = 1 ms)
-    <Model>_ref.csv         expected outputs: `time`, then every output, read at t_k after the
-                            inputs of row k were set and before doStep(t_k, h)
-    <Model>_ref_after_step.csv  (direct-feedthrough FMUs) the outputs read right after
-                            doStep(t_k-1, h), labelled t_k: what a host that reads outputs only
-                            after doStep (fmpy.simulate_fmu, libcosim, Ecos) records
-    <Model>_interface.json  the model description's interface as built (variables, value
-                            references, types, causalities, variabilities, units, parameter
-                            start values, output dependencies)
-    <Model>_reference.json  how the files were made (signal, scenario, step, parameters, code
-                            version) and the tolerances `validate` applies, with their reasons
-    README.md               the same in words
-
-Values are written with `repr` (the shortest text that reads back as the same double).
-
-The inputs:
-- SpaceRobotPlant: rectangular torque pulses (`PLANT_PULSES`) from Table 1's q(0) at rest;
-- SlowController, FastController: the input history they see in a closed-loop co-simulation of
-  `CLOSED_LOOP_SCENARIO` (our master, Gauss-Seidel, 1 ms): the initial transient with
-  commands of +-60 N m, the dead band and both linear regions of the actuator;
-- DeadZoneActuator: the same closed-loop history of tau_c, tau_f, then a designed sweep
-  through every region of Eq. 21 at the default widths: deep left, the boundaries exactly
-  (reached both as tau_c alone and as tau_c + tau_f), one ulp on either side of them, inside
-  the band, right (`dead_zone_sweep`); Eq. 21 has no saturation, beyond the widths it is linear;
-- Reference: no inputs (the file holds the time grid only).
-
-The expected outputs come from the FMU itself at its default parameters on its numpy
-reference path (`compiled_kernels` false), driven by `run_fmu`, which is also what
-`validate` runs (orchestrator/validation/run.py says why not `fmpy.simulate_fmu`).
-
-Why not `fmpy.util.validate_result`: its band is 10 % of each signal's range wide and tolerates
-time shifts of +-1 % of the span, made for comparing different solvers. It passes a
-SlowController with c1 = 10.5 instead of 10 and a dead zone 10 % wider (0 outliers, measured).
-Here the FMU under test and the reference compute the same equations on the same inputs and
-time grid, so the comparison is pointwise, with the tolerances of `tolerance_for`.
-
-The package, one job per module: `tolerances`, `interface` (what is compared of a model
-description), `signals` (the inputs), `run` (one FMU driven on them), `references` (the files,
-with `readme_template.md`), `attach` (at build time), `check` (compare: a `Report`), `formatter`
-(its printed lines), `cli` (`spacerobot validate`).
+One job per module: `tolerances`, `interface` (what is compared of a model description),
+`signals` (the inputs), `run` (one FMU driven on them), `references` (the files, with
+`readme_template.md`), `attach` (at build time), `check` (compare: a `Report`), `formatter` (its
+printed lines), `cli` (`spacerobot validate`).
 """
 from __future__ import annotations
 

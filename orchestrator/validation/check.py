@@ -10,6 +10,7 @@ import numpy as np
 
 from ..errors import SystemSpecError
 from ..fmu import read_fmu
+from ..master import whole_steps
 from ..overrides import check_value
 from ..results import Results
 from .formatter import report_lines
@@ -139,11 +140,11 @@ def substeps_for(step: Optional[float], reference_step: float) -> int:
         return 1
     if not (step > 0 and math.isfinite(step)):
         raise ValueError(f"--step {step!r}: must be > 0")
-    m = reference_step / step
-    if round(m) < 1 or abs(m - round(m)) > 1e-9 * m:
+    m = whole_steps(reference_step, step)
+    if m is None:
         raise ValueError(f"--step {step!r}: must divide the reference's step {reference_step!r} "
                          f"(the inputs change at every reference point)")
-    return int(round(m))
+    return m
 
 
 def check(fmu, sets: Sequence[str] = (), step: Optional[float] = None, reference_dir=None) -> Report:

@@ -1,11 +1,6 @@
-"""One FMU driven on a table of inputs in its own semantics (the FMU driver, orchestrator/fmu.py).
-
-Why not `fmpy.simulate_fmu`: fmpy applies the inputs of t_k, calls doStep(t_k, h) and only then
-reads the outputs, labelled t_k+1. For the plant (outputs are states) that is the same thing;
-for our direct-feedthrough FMUs its row t_k+1 holds outputs for the inputs of t_k, not of t_k+1
-(docs/validation.md says what to compare in such tools). `run_fmu` sets the inputs of t_k,
-reads the outputs, then calls doStep.
-"""
+"""One FMU driven on a table of inputs in its own semantics (the FMU driver, orchestrator/fmu.py):
+inputs of t_k set, outputs read, then doStep. Not `fmpy.simulate_fmu`, which reads the outputs
+only after doStep (docs/validation.md, "Users of other tools")."""
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -10,9 +10,10 @@ import numpy as np
 
 from fmus.registry import FMUS, INSTANCES
 
+from ..master import CoSimulation
 from ..results import Results
 
-__all__ = ["STEP", "MODELS", "STIMULI", "PLANT_PULSES", "CLOSED_LOOP_SCENARIO", "CLOSED_LOOP_STEPS", "grid", "plant_inputs",
+__all__ = ["STEP", "MODELS", "STIMULI", "PLANT_PULSES", "CLOSED_LOOP_SCENARIO", "CLOSED_LOOP_STEPS", "input_names", "grid", "plant_inputs",
            "record_closed_loop", "in_fmu_order", "dead_zone_sweep", "regions", "plan"]
 
 STEP = 1e-3                         # s, the reference's communication step
@@ -27,6 +28,11 @@ PLANT_PULSES = (("tau1", 20, 100, 2.0), ("tau2", 40, 80, -1.0), ("tau0", 120, 16
 MODELS = tuple(e.model for e in FMUS)
 
 
+def input_names(md) -> list:
+    """The FMU's inputs, in the order of its model description."""
+    return [v.name for v in md.modelVariables if v.causality == "input"]
+
+
 def grid(n_steps: int) -> np.ndarray:
     """t_k = k * STEP, k = 0 .. n_steps (from the integer count, as our master does)."""
     return np.arange(n_steps + 1) * STEP
@@ -34,7 +40,7 @@ def grid(n_steps: int) -> np.ndarray:
 
 def plant_inputs(md) -> Results:
     """The plant's torque pulses (`PLANT_PULSES`), in the FMU's input order."""
-    names = [v.name for v in md.modelVariables if v.causality == "input"]
+    names = input_names(md)
     k = np.arange(PLANT_STEPS + 1)
     values = np.zeros((len(k), len(names)))
     for name, first, end, amplitude in PLANT_PULSES:
@@ -49,7 +55,6 @@ def record_closed_loop(fmu_dir: Path) -> Tuple[Dict[str, Results], dict]:
     # Here, not at the top: the scenarios import plant/ (scipy, ~1 s), which the command line's
     # start (`spacerobot --help` registers this package's command) does not need.
     from .. import scenarios
-    from ..master import CoSimulation
     spec = scenarios.system_spec(scenarios.SCENARIOS[CLOSED_LOOP_SCENARIO], fmu_dir)
     sources = {}            # instance -> [(input, "src.output")]
     for c in spec.connections:
@@ -67,7 +72,8 @@ def record_closed_loop(fmu_dir: Path) -> Tuple[Dict[str, Results], dict]:
 
 
 def in_fmu_order(md, table: Results) -> Results:
-    names = [v.name for v in md.modelVariables if v.causality == "input"]
+    """`table`'s columns in the FMU's input order."""
+    names = input_names(md)
     return Results(names, table.time, np.column_stack([table[n] for n in names]))
 
 
@@ -80,7 +86,7 @@ def dead_zone_sweep(md, t0_index: int) -> Results:
     2 N m and tau_f0 = 0.25. Every sequence is monotonic: no torque flips from row to row (the
     actuator would rightly warn about chatter)."""
     starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter" and v.type == "Real"}
-    names = [v.name for v in md.modelVariables if v.causality == "input"]
+    names = input_names(md)
     n_joints = sum(1 for n in names if n.startswith("tau_c")) - 1
 
     def points(b_l, b_r):
