@@ -1,6 +1,7 @@
 """Benchmark script (not a test): where the time of a co-simulation goes, side by side.
 
-    .venv/bin/python benchmarks/bench.py [--quick | --full] [--repeats N] [--fmu-dir DIR] [--json FILE]
+    .venv/bin/python benchmarks/bench.py [--quick | --full] [--repeats N] [--fmu-dir DIR] [--native-dir DIR]
+                                         [--json FILE] [--only SECTION ...]
 
 One run reports:
   1. kernels, in-process, per call: the numpy reference and the compiled kernel of the plant's
@@ -21,7 +22,16 @@ One run reports:
      the plant's two invariants (energy, angular momentum, computed by the FMU when read) to
      show which share of the recording cost is the master's and which the FMU's;
   4. the monolithic reference (orchestrator/monolithic.py, BDF) over 20 s on the compiled
-     kernels and on numpy, and co-simulation / monolithic.
+     kernels and on numpy, and co-simulation / monolithic;
+  5. the native C FMUs (fmus/native_build.py, built on the fly unless --native-dir): per call
+     beside a trivial native FMU (`TRIVIAL_C`, every fmi2 function doing nothing: the native
+     floor) and the bare pythonfmu twin (the pythonfmu floor); the native plant's doStep at 50 us
+     and 1 ms; the paper and practical scenarios per step, interleaved: the trivial native FMUs
+     in a bare loop and in our master, the native FMUs in our master (Gauss-Seidel, default step)
+     and on the native SSPs in libcosim (Jacobi: the paper at 10 us, its 50 us being beyond the
+     Jacobi limit), against the pythonfmu floor, with where the time goes (ctypes calls, the
+     master's Python, the models' own work); co-simulation on native FMUs / monolithic.
+The FMUs are the registry's (fmus/registry.py), in its order.
 Every figure is the minimum over `--repeats` repeats (the machine is shared: the minimum is
 the least disturbed). Horizons: --quick (paper 0.2 s, practical 2 s, monolithic 2 s), default
 (paper 2 s, practical and monolithic 20 s), --full (20 s everywhere); a horizon shorter than
@@ -36,12 +46,14 @@ for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):   #
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import platform  # noqa: E402
 import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -50,11 +62,16 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from fmus.pythonfmu_compat import LAUNCHER_GUARD  # noqa: E402
+from fmus.registry import FMUS  # noqa: E402
 from plant import table1  # noqa: E402
 
 GOALS = {"rhs_us": 3.0, "plant_step_50us_us": 15.0, "plant_step_1ms_us": 120.0, "controller_set_get_us": 6.0,
          "paper_ratio_to_floor": 2.5, "practical_wall_s": 2.0, "cosim_over_monolithic": 1.0,
-         "default_recording_over_minimal": 1.15}
+         "default_recording_over_minimal": 1.15,
+         # issue 19: the native C FMUs, as ratios in one run
+         "native_paper_over_pythonfmu_floor": 1.0, "native_paper_libcosim_over_pythonfmu_floor": 0.6,
+         "native_cosim_over_monolithic": 1.0}
+MODELS = tuple(e.model for e in FMUS)        # every FMU of the registry (fmus/registry.py), in its order
 MINIMAL_RECORD = ["plant.q0", "plant.q1", "plant.q2"]
 INVARIANTS = ("plant.energy", "plant.angular_momentum")
 REPEATS = 5
@@ -142,7 +159,7 @@ def build_twins(fmu_dir: Path, out_dir: Path, bare: bool = True) -> dict:
     from pythonfmu.builder import FmuBuilder
     twins = {}
     out_dir.mkdir(parents=True, exist_ok=True)
-    for fmu in sorted(fmu_dir.glob("*.fmu")):
+    for fmu in (fmu_dir / f"{m}.fmu" for m in MODELS):
         md = read_model_description(str(fmu))
         variables = []
         for v in md.modelVariables:
@@ -295,7 +312,7 @@ def bench_fmu_calls(fmu_dir: Path, twins: dict):
               "DeadZoneActuator": np.array([5.0, -10.0, 20.0, 0.1, 2.0, -3.0]),
               "SpaceRobotPlant": np.array([1.0, -2.0, 0.5])}
     out = {}
-    for model in ("SpaceRobotPlant", "Reference", "SlowController", "FastController", "DeadZoneActuator"):
+    for model in MODELS:
         row = {}
         for who, path in (("ours", fmu_dir / f"{model}.fmu"), ("bare", twins["bare"][model]),
                           ("pythonfmu", twins["pythonfmu"][model])):
@@ -466,6 +483,217 @@ def bench_monolithic(T: float, cosim_wall20: float):
     return out
 
 
+# --------------------------------------------------------------------------- native C FMUs
+# A trivial native FMU: every fmi2 function the hosts bind, computing nothing (the values set are
+# what is read back; a doStep does nothing): the call cost of a C FMU through ctypes, the native
+# floor, as the bare twins are the pythonfmu floor. One per model, with its model description.
+TRIVIAL_C = r"""
+#include <stdlib.h>
+#include <string.h>
+#define N_VALUES 4096
+const char *fmi2GetTypesPlatform(void) { return "default"; }
+const char *fmi2GetVersion(void) { return "2.0"; }
+void *fmi2Instantiate(const char *a, int b, const char *c, const char *d, const void *e, int f, int g)
+{ return calloc(N_VALUES, sizeof(double)); }
+void fmi2FreeInstance(void *c) { free(c); }
+int fmi2SetReal(void *c, const unsigned *vr, size_t n, const double *v)
+{ double *x = c; for (size_t i = 0; i < n; i++) x[vr[i]] = v[i]; return 0; }
+int fmi2GetReal(void *c, const unsigned *vr, size_t n, double *v)
+{ const double *x = c; for (size_t i = 0; i < n; i++) v[i] = x[vr[i]]; return 0; }
+int fmi2GetInteger(void *c, const unsigned *vr, size_t n, int *v) { memset(v, 0, n * sizeof *v); return 0; }
+int fmi2GetBoolean(void *c, const unsigned *vr, size_t n, int *v) { memset(v, 0, n * sizeof *v); return 0; }
+int fmi2GetString(void *c, const unsigned *vr, size_t n, const char **v) { for (size_t i = 0; i < n; i++) v[i] = ""; return 0; }
+int fmi2DoStep(void *c, double t, double h, int no_prior) { return 0; }
+#define NOTHING(name) int name(void) { return 0; }
+NOTHING(fmi2SetDebugLogging) NOTHING(fmi2SetupExperiment) NOTHING(fmi2EnterInitializationMode)
+NOTHING(fmi2ExitInitializationMode) NOTHING(fmi2Terminate) NOTHING(fmi2Reset) NOTHING(fmi2SetInteger)
+NOTHING(fmi2SetBoolean) NOTHING(fmi2SetString) NOTHING(fmi2GetFMUstate) NOTHING(fmi2SetFMUstate)
+NOTHING(fmi2FreeFMUstate) NOTHING(fmi2SerializedFMUstateSize) NOTHING(fmi2SerializeFMUstate)
+NOTHING(fmi2DeSerializeFMUstate) NOTHING(fmi2GetDirectionalDerivative) NOTHING(fmi2SetRealInputDerivatives)
+NOTHING(fmi2GetRealOutputDerivatives) NOTHING(fmi2CancelStep) NOTHING(fmi2GetStatus) NOTHING(fmi2GetRealStatus)
+NOTHING(fmi2GetIntegerStatus) NOTHING(fmi2GetBooleanStatus) NOTHING(fmi2GetStringStatus)
+"""
+
+
+def build_trivial_native(fmu_dir: Path, out_dir: Path, cc: str) -> dict:
+    """A trivial native FMU (`TRIVIAL_C`) for every FMU of the registry in fmu_dir, with that FMU's
+    model description as the native build writes it; {model: path}."""
+    import subprocess
+    import zipfile
+    from fmpy import read_model_description
+    from fmus import native_build
+    from plant import native
+    out_dir.mkdir(parents=True, exist_ok=True)
+    src = out_dir / "trivial.c"
+    src.write_text(TRIVIAL_C)
+    lib = out_dir / "trivial.so"
+    flags = [f for f in native.CFLAGS if not f.startswith("-fvisibility")]     # every function exported
+    subprocess.run([cc, *flags, "-o", str(lib), str(src)], check=True, capture_output=True)
+    out = {}
+    for model in MODELS:
+        with zipfile.ZipFile(fmu_dir / f"{model}.fmu") as z:
+            xml = z.read("modelDescription.xml")
+        md = read_model_description(str(fmu_dir / f"{model}.fmu"))
+        assert max(v.valueReference for v in md.modelVariables) < 4096
+        path = out_dir / f"{model}.fmu"
+        with zipfile.ZipFile(path, "w") as z:
+            z.writestr("modelDescription.xml", native_build.native_model_description(xml, model, md.guid))
+            z.write(lib, f"binaries/{native_build.PLATFORM}/{native_build.identifier(model)}.so")
+        out[model] = path
+    return out
+
+
+# libcosim stepping an SSP (no observer), in a child process: the best of `repeats` of the time of
+# ex.step(n) after the first step (which initializes), per step; JSON on the last line.
+_LIBCOSIM_TIMING = """
+import json, sys, time
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import log_output_level, CosimLogLevel
+ssp, step, n, repeats = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+log_output_level(CosimLogLevel.ERROR)
+best = float("inf")
+for _ in range(repeats):
+    ex = CosimExecution.from_ssp_file(ssp, step_size=int(round(step * 1e9)))
+    assert ex.step(1)
+    t0 = time.perf_counter()
+    ok = ex.step(n)
+    dt = time.perf_counter() - t0
+    assert ok, "libcosim step failed"
+    best = min(best, dt / n)
+    del ex
+print(json.dumps({"per_step_s": best}))
+"""
+
+
+def libcosim_per_step(ssp: Path, h: float, n: int, repeats: int):
+    """libcosim's time per step on `ssp` (its fixed-step Jacobi algorithm, its thread pool), or
+    None (with the reason printed) without libcosimpy."""
+    import subprocess
+    try:
+        import libcosimpy  # noqa: F401
+    except ImportError:
+        print("    libcosim: libcosimpy not installed (pip install -e '.[external]'): not measured")
+        return None
+    res = subprocess.run([sys.executable, "-c", _LIBCOSIM_TIMING, str(ssp), repr(h), str(n), str(repeats)],
+                         capture_output=True, text=True, timeout=3600)
+    if res.returncode != 0:
+        print(f"    libcosim failed on {ssp.name}: {res.stderr.strip()[-500:]}")
+        return None
+    return json.loads(res.stdout.strip().splitlines()[-1])["per_step_s"]
+
+
+def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, twins: dict, horizons: dict,
+                 repeats: int, monolithic_wall20: Optional[float], mono_T: float):
+    """The native FMUs beside the pythonfmu floor (the bare twins) and the monolithic reference."""
+    from orchestrator import scenarios
+    nat = {m: native_dir / f"{m}.fmu" for m in MODELS}
+    print("== 5. native C FMUs (fmus/native_build.py) beside the pythonfmu floor")
+    print("  per call through fmpy (raw ctypes), us: native | trivial native (the native floor) | bare pythonfmu "
+          "twin (the pythonfmu floor)")
+    print(f"  {'FMU':18s} {'set inputs':>24s} {'get outputs':>24s} {'set + get':>24s} {'doStep 50 us':>24s}")
+    out = {"calls": {}}
+    inputs = {"SlowController": np.r_[table1.Q_INITIAL, 0.1, -0.2, 0.3, table1.Q_DESIRED, 0, 0, 0],
+              "FastController": np.r_[table1.Q_INITIAL, 1e-3, -1e-4, 2e-3, 1e-4, 1e-3, 0.1, -0.2, 0.3,
+                                      1e-2, -1e-3, 2e-2, 1e-3, 1e-2, 5.0, -10.0, 20.0],
+              "DeadZoneActuator": np.array([5.0, -10.0, 20.0, 0.1, 2.0, -3.0]),
+              "SpaceRobotPlant": np.array([1.0, -2.0, 0.5])}
+    for model in MODELS:
+        row = {}
+        for who, path in (("native", nat[model]), ("trivial", trivial[model]), ("bare", twins["bare"][model])):
+            s = Slave(path)
+            try:
+                if s.inputs:
+                    s.in_buf[:] = inputs[model]
+                    s.set()
+                row[who] = {"set": per_call(s.set) * 1e6 if s.inputs else 0.0, "get": per_call(s.get) * 1e6,
+                            "set_get": per_call(lambda: (s.set() if s.inputs else None, s.get())) * 1e6,
+                            "step": per_call(lambda: s.step(5e-5)) * 1e6}
+            finally:
+                s.close()
+        o, b, t = row["native"], row["trivial"], row["bare"]
+        cell = lambda k: f"{o[k]:6.2f} | {b[k]:6.2f} | {t[k]:6.2f}"
+        print(f"  {model:18s} {cell('set'):>24s} {cell('get'):>24s} {cell('set_get'):>24s} {cell('step'):>24s}")
+        out["calls"][model] = row
+    s = Slave(nat["SpaceRobotPlant"])
+    try:
+        s.in_buf[:] = inputs["SpaceRobotPlant"]
+        s.set()
+        for h, goal in ((5e-5, "plant_step_50us_us"), (1e-3, "plant_step_1ms_us")):
+            t = per_call(lambda: s.step(h)) * 1e6
+            out[f"plant_doStep_{h:g}_us"] = t
+            print(f"  native plant doStep, h = {h * 1e6:6.0f} us: {t:8.1f} us  ({verdict(t, goal)})")
+    finally:
+        s.close()
+    nat_ssp = ssp_dir.parent / "ssp_native"
+    scenarios.build_ssps(native_dir, nat_ssp)
+    print("  scenarios, us per step (min of repeats; our master: Gauss-Seidel at the default step, minimal "
+          "recording; libcosim: Jacobi, no observer):")
+    for name in ("paper_wAFA", "practical_wAFA"):
+        h, T = scenarios.SCENARIOS[name].step, horizons[name]
+        n = int(round(T / h))
+        # interleaved within each repeat (the machine is shared: a disturbance then hits all alike)
+        # (no bare loop on the real FMUs: it exchanges nothing, so the plant would run open loop)
+        best = {k: float("inf") for k in ("py_floor", "triv_bare", "triv_master", "nat_master", "libcosim")}
+        setup = float("inf")
+        # libcosim is Jacobi: the paper's 50 us is beyond its Jacobi limit (17 us,
+        # orchestrator/stability.py), so at 10 us (one RK4 substep either way: h_max 56 us)
+        h_lc, n_lc = (1e-5 if name.startswith("paper") else h), n
+        for _ in range(repeats):
+            lc = libcosim_per_step(nat_ssp / f"{name}.ssp", h_lc, n_lc, 1)
+            if lc is not None:
+                best["libcosim"] = min(best["libcosim"], lc)
+            best["py_floor"] = min(best["py_floor"], _bare_per_step(_spec_for(name, ssp_dir, twins["bare"]), h, T, 1))
+            best["triv_bare"] = min(best["triv_bare"], _bare_per_step(_spec_for(name, ssp_dir, trivial), h, T, 1))
+            best["triv_master"] = min(best["triv_master"], _master_per_step(_spec_for(name, ssp_dir, trivial), h, T, 1)[0])
+            per_step, set_up = _master_per_step(_spec_for(name, ssp_dir, nat), h, T, 1)
+            if per_step < best["nat_master"]:
+                best["nat_master"], setup = per_step, set_up
+        py_floor, triv_bare, triv_master, nat_master, lc = (best[k] for k in best)
+        lc = None if math.isinf(lc) else lc
+        ours_master, _ = _master_per_step(_spec_for(name, ssp_dir), h, T, 1)
+        lc_py = libcosim_per_step(ssp_dir / f"{name}.ssp", h_lc, max(1, n_lc // 10), 1) \
+            if not name.startswith("paper") else None
+        n20 = int(round(20.0 / h))
+        wall20 = setup + nat_master * n20
+        ext = "" if T >= 20 - 1e-9 else f" (extrapolated from {n} steps)"
+        print(f"  {name} ({n20} steps of {h * 1e6:g} us in 20 s):")
+        print(f"    pythonfmu floor (five bare twins, bare loop) {py_floor * 1e6:7.1f}; our pythonfmu FMUs in our master "
+              f"{ours_master * 1e6:7.1f}" + (f"; in libcosim {lc_py * 1e6:7.1f}" if lc_py else ""))
+        print(f"    native floor (five trivial native FMUs): bare loop {triv_bare * 1e6:7.1f}, our master "
+              f"{triv_master * 1e6:7.1f}")
+        print(f"    native FMUs in our master {nat_master * 1e6:7.1f} = "
+              f"{nat_master / py_floor:.2f} x the pythonfmu floor" +
+              (f"  ({verdict(nat_master / py_floor, 'native_paper_over_pythonfmu_floor')})" if name.startswith("paper") else ""))
+        if lc is not None:
+            print(f"    native FMUs in libcosim (Jacobi, {h_lc * 1e6:g} us, {n_lc} steps) {lc * 1e6:7.1f} = "
+                  f"{lc / py_floor:.2f} x the pythonfmu floor" +
+                  (f"  ({verdict(lc / py_floor, 'native_paper_libcosim_over_pythonfmu_floor')})" if name.startswith("paper") else ""))
+        print(f"    where our master's time goes per step: the raw ctypes calls {triv_bare * 1e6:.1f} (trivial FMUs, "
+              f"bare loop), the master's Python {(triv_master - triv_bare) * 1e6:.1f} (trivial FMUs, master - bare "
+              f"loop), the five models' own work {(nat_master - triv_master) * 1e6:.1f} (native - trivial, in our master)")
+        print(f"    20 s on native FMUs in our master: {wall20:.1f} s wall{ext}")
+        out[name] = dict(h=h, pythonfmu_floor_us=py_floor * 1e6, pythonfmu_ours_master_us=ours_master * 1e6,
+                         pythonfmu_libcosim_us=lc_py * 1e6 if lc_py else None,
+                         trivial_native_bare_us=triv_bare * 1e6, trivial_native_master_us=triv_master * 1e6,
+                         native_master_us=nat_master * 1e6,
+                         native_master_over_pythonfmu_floor=nat_master / py_floor,
+                         libcosim_step=h_lc, native_libcosim_us=lc * 1e6 if lc is not None else None,
+                         native_libcosim_over_pythonfmu_floor=lc / py_floor if lc is not None else None,
+                         native_wall20_s=wall20, extrapolated=bool(ext))
+    if monolithic_wall20 is None:
+        from orchestrator.monolithic import MonolithicConfig, simulate
+        r = simulate(MonolithicConfig(compiled=True, t_end=mono_T))
+        monolithic_wall20 = r.wall_time * 20.0 / mono_T
+    ratio = out["paper_wAFA"]["native_wall20_s"] / monolithic_wall20
+    out["native_cosim_over_monolithic"] = ratio
+    print(f"  paper, 20 s: co-simulation on native FMUs in our master {out['paper_wAFA']['native_wall20_s']:.1f} s / "
+          f"monolithic (compiled, BDF) {monolithic_wall20:.1f} s = {ratio:.2f}  ({verdict(ratio, 'native_cosim_over_monolithic')})"
+          + "".join(f" ({what} extrapolated per step from {t:g} s)" for what, t, short in
+                    (("co-simulation", horizons["paper_wAFA"], out["paper_wAFA"]["extrapolated"]),
+                     ("monolithic", mono_T, mono_T < 20)) if short))
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     g = ap.add_mutually_exclusive_group()
@@ -473,8 +701,10 @@ def main(argv=None):
     g.add_argument("--full", action="store_true", help="20 s everywhere")
     ap.add_argument("--repeats", type=int, default=3, help="repeats of each scenario run (the minimum counts)")
     ap.add_argument("--fmu-dir", type=Path, help="built FMUs (default: build them into a temporary folder)")
+    ap.add_argument("--native-dir", type=Path, help="built native FMUs (default: build them from the FMUs into a "
+                                                    "temporary folder, fmus/native_build.py)")
     ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
-    ap.add_argument("--only", choices=["kernels", "fmus", "scenarios", "monolithic"], action="append")
+    ap.add_argument("--only", choices=["kernels", "fmus", "scenarios", "monolithic", "native"], action="append")
     args = ap.parse_args(argv)
     if args.quick:
         horizons, mono_T = {"paper_wAFA": 0.2, "practical_wAFA": 2.0}, 2.0
@@ -482,7 +712,7 @@ def main(argv=None):
         horizons, mono_T = {"paper_wAFA": 20.0, "practical_wAFA": 20.0}, 20.0
     else:
         horizons, mono_T = {"paper_wAFA": 2.0, "practical_wAFA": 20.0}, 20.0
-    only = set(args.only or ["kernels", "fmus", "scenarios", "monolithic"])
+    only = set(args.only or ["kernels", "fmus", "scenarios", "monolithic", "native"])
     tmp = Path(tempfile.mkdtemp(prefix="bench_"))
     figures = {"machine": f"{platform.node()} {platform.machine()}, python {platform.python_version()}, "
                           f"numpy {np.__version__}", "horizons": horizons, "repeats": args.repeats}
@@ -498,7 +728,7 @@ def main(argv=None):
         print(figures["machine"] + f"; horizons {horizons}, monolithic {mono_T:g} s, repeats {args.repeats}")
         twins = ({"bare": build_twins(fmu_dir, tmp / "bare", bare=True),
                   "pythonfmu": build_twins(fmu_dir, tmp / "twins", bare=False)}
-                 if only & {"fmus", "scenarios"} else {})
+                 if only & {"fmus", "scenarios", "native"} else {})
         if "kernels" in only:
             figures["kernels"] = bench_kernels()
         if "fmus" in only:
@@ -509,6 +739,21 @@ def main(argv=None):
             cosim20 = figures["scenarios"]["paper_wAFA"]["wall20_s"]
         if "monolithic" in only:
             figures["monolithic"] = bench_monolithic(mono_T, cosim20 if cosim20 else float("nan"))
+        if "native" in only:
+            from plant import native
+            cc = native.find_compiler()
+            if cc is None:
+                print("== 5. native C FMUs: no C compiler found (set CC, or install cc/gcc/clang): not measured")
+            else:
+                native_dir = args.native_dir
+                if native_dir is None:
+                    from fmus import native_build
+                    native_dir = tmp / "native"
+                    native_build.build_native(native_dir, pythonfmu_dir=fmu_dir, cc=cc)
+                trivial = build_trivial_native(fmu_dir, tmp / "trivial_native", cc)
+                mono = figures.get("monolithic", {}).get("compiled", {}).get("wall20_s")
+                figures["native"] = bench_native(fmu_dir, ssp_dir, native_dir, trivial, twins, horizons,
+                                                 args.repeats, mono, mono_T)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     if args.json:
