@@ -14,13 +14,16 @@ if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
     .venv/bin/python -m pip install --quiet --upgrade pip
 fi
-if ! .venv/bin/python -m pip install --quiet -e ".[test,external]"; then
+# --retries/--timeout and a second, verbose attempt: a package registry that drops a download
+# once (a fresh venv fetches ~300 MB) must not fail the set-up, and a real failure shows why
+pip_install() { .venv/bin/python -m pip install --retries 10 --timeout 60 "$@"; }
+if ! pip_install --quiet -e ".[test,external]" && ! pip_install -e ".[test,external]"; then
     if [ "$REQUIRE_ALL" = 1 ]; then
         echo "error: the external-host extra (libcosimpy, ecospy, tbb) could not be installed, and CI requires it" >&2
         exit 1
     fi
     echo "note: the external-host extra (libcosimpy, ecospy) could not be installed here; installing without it (its tests skip)" >&2
-    .venv/bin/python -m pip install --quiet -e ".[test]"
+    pip_install --quiet -e ".[test]"
 fi
 
 # The native FMUs' Windows binaries and their tests under Wine (docs/hosts.md): the mingw-w64
