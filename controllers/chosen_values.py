@@ -63,3 +63,13 @@ REFERENCE_DURATION = 5.0          # s, duration of the quintic profile when that
 # 1 ms: the discrete LQR designed at 1 ms is stable on the fast subsystem (tested); the paper's
 # continuous gain, with its -7,900 rad/s pole, is not when applied through a 1 ms hold.
 FAST_SAMPLE_PERIOD = 1e-3         # s, sample period of the discrete LQR design
+
+# --- robust anti-dead-zone term (NOT IN THE PAPER; controllers/dsc.py, off by default) ---------
+# tau_c,j -= k_r tanh(s2_j / eps) on the joints. The dead zone is m v + d(v) with
+# |d(v)| <= m max(b_r, -b_l) (Wang et al. 2004); k_r must exceed that bound for the term to push
+# a joint through the dead band. Default: 10 % above the bound of the widths and slopes above,
+# so the default follows the dead zone chosen here (docs/chosen_values.md).
+ROBUST_MARGIN = 1.1
+ROBUST_GAIN = ROBUST_MARGIN * max(max(m * -b for m, b in zip(DEAD_ZONE_M_L, DEAD_ZONE_B_L)),
+                                  max(m * b for m, b in zip(DEAD_ZONE_M_R, DEAD_ZONE_B_R)))   # N m
+ROBUST_WIDTH = 2e-3               # rad/s, boundary layer eps of the tanh

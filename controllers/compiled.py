@@ -75,7 +75,8 @@ class _SrSlow(ctypes.Structure):
                 ("gamma", ctypes.c_int), ("dim", ctypes.c_int), ("centres", _dp), ("inv2w2", _dp),
                 ("c1", ctypes.c_double), ("c2", ctypes.c_double), ("eta2", ctypes.c_double),
                 ("beta1", ctypes.c_double), ("lambda1", ctypes.c_double), ("lambda2", ctypes.c_double),
-                ("beta2", _dp), ("use_approximator", ctypes.c_int), ("work", _dp)]
+                ("beta2", _dp), ("use_approximator", ctypes.c_int), ("work", _dp),
+                ("robust_term", ctypes.c_int), ("robust_gain", ctypes.c_double), ("robust_width", ctypes.c_double)]
 
 
 class CompiledSlowController(_Struct):
@@ -90,7 +91,8 @@ class CompiledSlowController(_Struct):
         self._pack(_SrSlow, n1=n1, P=P, S=rigid._S, K0=rigid._K0, Kc=rigid._Kc, Ks=rigid._Ks,
                    gamma=basis.gamma, dim=basis.dim, centres=basis.centres, inv2w2=basis._inv2w2,
                    c1=p.c1, c2=p.c2, eta2=p.eta2, beta1=p.beta1, lambda1=p.lambda1, lambda2=p.lambda2,
-                   beta2=np.array(p.beta2, float), use_approximator=int(p.use_approximator), work=work)
+                   beta2=np.array(p.beta2, float), use_approximator=int(p.use_approximator), work=work,
+                   robust_term=int(p.robust_term), robust_gain=p.robust_gain, robust_width=p.robust_width)
         self._output = _function(lib, "sr_slow_output", *(ctypes.c_void_p,) * 4)
         self._update = _function(lib, "sr_slow_update", *(ctypes.c_void_p,) * 5)
         self._step = _function(lib, "sr_slow_step", *(ctypes.c_void_p,) * 5)

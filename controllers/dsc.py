@@ -13,6 +13,18 @@ with v1 = q, v2 = q', A = [v1; v2; q_d; q_d'] and M_ss^, h_ss^ the rigid model o
 (Eq. 20). The controller state is one flat array [v2d (n+1), W (gamma x (n+1), row-major),
 mu (n+1)]. With `use_approximator=False` (the paper's DSC-woAFA) the W and mu terms are off
 and their states stay zero.
+
+NOT IN THE PAPER (ours, off by default: `robust_term=False` gives Eq. 34 exactly): a robust
+anti-dead-zone term on the joint channels,
+
+    tau_c,j -= k_r tanh(s2_j / eps),   j = 1..n (the base channel has no dead zone),
+
+after the robust adaptive dead-zone literature (Wang, Su, Hong & Hong 2004, Automatica 40:
+the dead zone D(v) = m v + d(v) as its linear part plus a remainder |d| <= m max(b_r, -b_l)),
+with the smooth tanh in place of sign(s2) (Polycarpou & Ioannou 1996: 0 <= |s| - s tanh(s/eps)
+<= 0.2785 eps). k_r = robust_gain bounds the remainder, eps = robust_width is the boundary
+layer. The term has no state; docs/fidelity.md "A robust anti-dead-zone term" gives the
+reasoning and results, docs/chosen_values.md the defaults.
 """
 from __future__ import annotations
 
@@ -76,11 +88,14 @@ class SlowControllerParameters:
     plant: Optional[PlantParameters] = None
     nominal_mass_factor: float = cv.NOMINAL_MASS_FACTOR
     nominal_inertia_factor: float = cv.NOMINAL_INERTIA_FACTOR
+    robust_term: bool = False             # ours, not the paper's (module docstring)
+    robust_gain: float = cv.ROBUST_GAIN
+    robust_width: float = cv.ROBUST_WIDTH
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)
         for name in ("c1", "c2", "eta2", "beta1", "lambda1", "lambda2", "nominal_mass_factor",
-                     "nominal_inertia_factor"):
+                     "nominal_inertia_factor", "robust_gain", "robust_width"):
             set_(name, positive(name, getattr(self, name)))
         nr = self.n_rules
         if isinstance(nr, bool) or not isinstance(nr, (int, np.integer)) or nr < 1:
@@ -126,6 +141,7 @@ class SlowControllerParameters:
             raise ParameterError("fuzzy_widths", self.fuzzy_widths, "must be finite and > 0")
         set_("fuzzy_widths", float(w) if w.ndim == 0 else (tuple(map(tuple, w)) if w.ndim == 2 else tuple(w)))
         set_("use_approximator", bool(self.use_approximator))
+        set_("robust_term", bool(self.robust_term))
 
     @property
     def nominal_plant(self) -> PlantParameters:
@@ -174,7 +190,15 @@ def slow_table(modes) -> ParameterTable:
             FmuParameter("nominal_mass_factor", "nominal_mass_factor", None, "1",
                          "Nominal/true ratio of m0 and rho in M_ss_hat", d.nominal_mass_factor),
             FmuParameter("nominal_inertia_factor", "nominal_inertia_factor", None, "1",
-                         "Nominal/true ratio of J0 in M_ss_hat", d.nominal_inertia_factor)]
+                         "Nominal/true ratio of J0 in M_ss_hat", d.nominal_inertia_factor),
+            FmuParameter("robust_term", "robust_term", None, "1",
+                         "NOT IN THE PAPER: robust anti-dead-zone term -robust_gain tanh(s2_j / robust_width) added to "
+                         "tau_c of each joint (off: Eq. 34 exactly)", False, kind="boolean"),
+            FmuParameter("robust_gain", "robust_gain", None, "N.m",
+                         "Bound k_r of the robust term (above the dead-zone remainder bound m max(b_r, -b_l))",
+                         d.robust_gain),
+            FmuParameter("robust_width", "robust_width", None, "rad/s",
+                         "Boundary-layer width eps of the tanh in the robust term", d.robust_width)]
     plant_rows = [e for e in plant_table(modes, prefix="plant.", of=" of the controlled plant (nominal model)",
                                          damping=False)
                   if e.field.split(".", 1)[1] in RIGID_PLANT_FIELDS]
@@ -250,6 +274,8 @@ class SlowController:
         if p.use_approximator:
             O = self.basis(self.fuzzy_input(q, dq, qd, dqd))
             tau -= O @ state[self._sl_W].reshape(self.n_rules, self.n_q) + state[self._sl_mu]
+        if p.robust_term:                              # ours, not the paper's (module docstring)
+            tau[1:] -= p.robust_gain * np.tanh(s2[1:] / p.robust_width)
         return tau
 
     # -------------------------------------------------------------- Eqs. 26, 35, 36

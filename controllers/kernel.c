@@ -34,6 +34,10 @@ typedef struct {
     const double *beta2;     /* n1 */
     int use_approximator;
     double *work;            /* sr_slow_work_size(n1, P, gamma) doubles */
+    /* NOT IN THE PAPER (controllers/dsc.py, off by default): tau_c,j -= robust_gain
+     * tanh(s2_j / robust_width) on the joints j = 1..n1-1 */
+    int robust_term;
+    double robust_gain, robust_width;
 } sr_slow;
 
 SR_EXPORT int sr_slow_work_size(int n1, int P, int gamma)
@@ -136,6 +140,9 @@ SR_EXPORT int sr_slow_output(const sr_slow *C, const double *state, const double
             tau[i] -= s + mu[i];
         }
     }
+    if (C->robust_term)                   /* ours, not the paper's (controllers/dsc.py) */
+        for (i = 1; i < n1; i++)
+            tau[i] -= C->robust_gain * tanh((dq[i] - v2d[i]) / C->robust_width);
     return 0;
 }
 

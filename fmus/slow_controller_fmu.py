@@ -5,7 +5,8 @@ Inputs q, dq (plant) and qd, dqd (reference); outputs tau_c (Eq. 34, the command
 zone), direct feedthrough. Internal state v2d, W_hat, mu_hat, integrated over each step with the
 inputs held by the exact solution of Eqs. 26, 35, 36 (valid for any step size). The state is
 initialized (v2d(0) = v2~(0), Eq. 26) from the inputs at the first communication point.
-`use_approximator` false gives the paper's DSC-woAFA baseline. Parameters: controllers/dsc.py
+`use_approximator` false gives the paper's DSC-woAFA baseline; `robust_term` true adds the robust
+anti-dead-zone term, which is ours, not the paper's (off by default). Parameters: controllers/dsc.py
 `slow_table` (gains, fuzzy rules, nominal-model factors, the controlled plant's rigid
 parameters). Output and update run in the compiled kernel (controllers/kernel.c) when the FMU
 carries one (`compiled_kernels`), else in numpy.

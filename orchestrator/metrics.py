@@ -5,8 +5,9 @@ metric columns, orchestrator/sweeps/evaluate.py).
 The paper's metrics (its simulation section): the tracking error e = q - q_d (Eq. 42) as max
 |e_i| and RMS over a window (the paper's [18, 20] s); each modal coordinate's and the base
 spring's peak |.| and its time, its amplitude after 4 s and its residual over the window; the
-torques' RMS over the run and over the window and their peaks; the fraction of the slow command
-the fast one cancels; and the plant's energy balance. A new metric is added here, once: the
+torques' RMS over the run and over the window and their peaks, and their reversals per second
+over the window (a chattering measure for the robust term, not a paper metric); the fraction
+of the slow command the fast one cancels; and the plant's energy balance. A new metric is added here, once: the
 report's metrics.json has it, and a sweep's table once a column names it (evaluate.py COLUMNS).
 """
 from __future__ import annotations
@@ -33,6 +34,16 @@ def _rms(x) -> Optional[float]:
 
 def _peak(x) -> Optional[float]:
     return float(np.max(np.abs(x))) if x is not None and x.size else None
+
+
+def _reversals_per_s(x, t) -> Optional[float]:
+    """Sign changes of x per second over the samples t (exact zeros skipped: a torque inside the
+    dead band is 0 and is no reversal); at most one per sample interval is seen, so a recording
+    every 1 ms resolves up to 1000 reversals per second."""
+    if x is None or x.size < 2 or t[-1] <= t[0]:
+        return None
+    s = np.sign(x[x != 0])
+    return float(np.count_nonzero(s[1:] != s[:-1]) / (t[-1] - t[0]))
 
 
 def trajectory_metrics(t: np.ndarray, window: Tuple[float, float], error: Sequence[Optional[np.ndarray]],
@@ -63,9 +74,10 @@ def trajectory_metrics(t: np.ndarray, window: Tuple[float, float], error: Sequen
     -------
     dict
         ``t_end`` (s), ``e_max`` and ``e_rms`` (lists per coordinate), ``flex`` ({name: {peak,
-        t_peak, after4, residual}} or None per name), ``torque`` ({kind: {rms, rms_window, peak}},
-        lists per channel), ``cancel`` (per channel: -mean(tau_f tau_c) / mean(tau_c^2) over the
-        window) and ``energy_residual`` (None without `balance`). Absent values are None.
+        t_peak, after4, residual}} or None per name), ``torque`` ({kind: {rms, rms_window, peak,
+        reversals_per_s (over the window)}}, lists per channel), ``cancel`` (per channel:
+        -mean(tau_f tau_c) / mean(tau_c^2) over the window) and ``energy_residual`` (None
+        without `balance`). Absent values are None.
     """
     t = np.asarray(t, float)
     t0, t1 = window
@@ -86,7 +98,9 @@ def trajectory_metrics(t: np.ndarray, window: Tuple[float, float], error: Sequen
                           "residual": _peak(x[sel]) if in_window else None}
     out_torque = {kind: {"rms": [_rms(c) for c in chans],
                          "rms_window": [_rms(c[sel]) if c is not None and in_window else None for c in chans],
-                         "peak": [_peak(c) for c in chans]}
+                         "peak": [_peak(c) for c in chans],
+                         "reversals_per_s": [_reversals_per_s(c[sel], t[sel]) if c is not None and in_window else None
+                                             for c in chans]}
                   for kind, chans in torques.items()}
     cancel = []
     for tc, tf in zip(torques.get("tau_c", ()), torques.get("tau_f", ())):

@@ -76,9 +76,9 @@ from controllers.dead_zone import DeadZoneParameters, actuator_output
 
 from . import loop as closed_loop
 from .loop import Components
+from .master import ALGORITHMS
 from .scenarios import SCENARIOS
 
-ALGORITHMS = ("gauss-seidel", "jacobi")
 # The master's execution order for the shipped systems (non-feedthrough FMUs first in component
 # order, then the feedthrough chain); tests check it against CoSimulation.order.
 ORDER = ("reference", "plant", "slow_controller", "fast_controller", "actuator")

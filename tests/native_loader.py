@@ -442,7 +442,8 @@ class SlowParams(ctypes.Structure):
     _fields_ = [(k, ctypes.c_double) for k in ("c1", "c2", "eta2", "beta1", "beta2", "lambda1", "lambda2")] + \
                [("n_rules", ctypes.c_int), ("use_approximator", ctypes.c_int)] + \
                [(k, ctypes.c_double) for k in ("fuzzy_centre_min", "fuzzy_centre_max", "fuzzy_width",
-                                               "nominal_mass_factor", "nominal_inertia_factor")]
+                                               "nominal_mass_factor", "nominal_inertia_factor")] + \
+               [("robust_term", ctypes.c_int), ("robust_gain", ctypes.c_double), ("robust_width", ctypes.c_double)]
 
 
 class FastParams(ctypes.Structure):

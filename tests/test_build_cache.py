@@ -17,6 +17,9 @@ import pytest
 
 from fmus import build as fmu_build
 from fmus import build_cache
+from orchestrator.scenarios import SCENARIOS
+
+N_SSPS = len(SCENARIOS)     # one SSP per shipped scenario
 
 REPO = Path(__file__).resolve().parent.parent
 PACKAGES = ("plant", "controllers", "fmus", "orchestrator")
@@ -156,7 +159,7 @@ def first_build(tmp_path_factory):
     proc = subprocess.run([sys.executable, "-c", code], cwd=checkout, env=env, capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "5 FMUs built (nothing built here yet); 4 SSPs packed" in proc.stderr
+    assert f"5 FMUs built (nothing built here yet); {N_SSPS} SSPs packed" in proc.stderr
     return checkout, build_dir, proc.stdout.split()
 
 
@@ -167,7 +170,7 @@ def test_two_builds_in_two_folders_are_byte_identical(first_build, tmp_path):
     other_build = tmp_path / "b"
     run_build(other, other_build)
     files = built_files(build_dir)
-    assert [p.name for p in files] == [p.name for p in built_files(other_build)] and len(files) == 9
+    assert [p.name for p in files] == [p.name for p in built_files(other_build)] and len(files) == 5 + N_SSPS
     for p in files:
         assert p.read_bytes() == (other_build / p.relative_to(build_dir)).read_bytes(), p.name
 
@@ -184,14 +187,14 @@ def test_the_build_key_covers_the_modules_that_make_the_references(first_build):
 def test_cache_reuses_and_rebuilds_on_an_edited_source_or_kernel_and_on_force(first_build):
     checkout, build_dir, _ = first_build
     before = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in built_files(build_dir)}
-    assert run_build(checkout, build_dir) == f"{build_dir}/: 5 FMUs and 4 SSPs up to date"
+    assert run_build(checkout, build_dir) == f"{build_dir}/: 5 FMUs and {N_SSPS} SSPs up to date"
     assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in built_files(build_dir)} == before
 
     with open(checkout / "controllers" / "dsc.py", "a") as f:           # a source the controllers bundle
         f.write("\nEDITED_FOR_THE_CACHE_TEST = 1\n")
     line = run_build(checkout, build_dir)
     assert re.fullmatch(rf"{re.escape(str(build_dir))}/: 5 FMUs built \(inputs changed: Reference, SlowController, "
-                        r"FastController, DeadZoneActuator\); 4 SSPs packed \(\d+\.\d s\)", line), line
+                        rf"FastController, DeadZoneActuator\); {N_SSPS} SSPs packed \(\d+\.\d s\)", line), line
     with zipfile.ZipFile(build_dir / "fmus" / "SlowController.fmu") as zf:
         assert b"EDITED_FOR_THE_CACHE_TEST" in zf.read("resources/srfmu_slowcontroller/controllers/dsc.py")
     with zipfile.ZipFile(build_dir / "ssp" / "paper_wAFA.ssp") as zf:
@@ -208,4 +211,4 @@ def test_cache_reuses_and_rebuilds_on_an_edited_source_or_kernel_and_on_force(fi
 
     assert run_build(checkout, build_dir).endswith("up to date")
     line = run_build(checkout, build_dir, "--force")
-    assert "5 FMUs built (--force); 4 SSPs packed" in line
+    assert f"5 FMUs built (--force); {N_SSPS} SSPs packed" in line

@@ -103,9 +103,10 @@ def test_plant_kernel_reports_a_mass_matrix_that_is_not_positive_definite():
         integrator.step(y, np.zeros(3), 1e-3)
 
 
-@pytest.mark.parametrize("use_approximator", [True, False])
-def test_slow_controller_kernel_matches_numpy(use_approximator):
-    ctrl = SlowController(SlowControllerParameters(use_approximator=use_approximator))
+@pytest.mark.parametrize("use_approximator, robust_term", [(True, False), (False, False), (True, True)])
+def test_slow_controller_kernel_matches_numpy(use_approximator, robust_term):
+    """(robust_term: the term not in the paper; tests/test_robust_term.py tries its boundary layer)"""
+    ctrl = SlowController(SlowControllerParameters(use_approximator=use_approximator, robust_term=robust_term))
     kernel = cc.CompiledSlowController(ctrl, CTRL_LIB)
     rng = np.random.default_rng(5)
     worst = 0.0

@@ -1,0 +1,186 @@
+"""The robust anti-dead-zone term of the SlowController (controllers/dsc.py; ours, NOT the
+paper's): tau_c,j -= robust_gain tanh(s2_j / robust_width) on the joints, off by default.
+
+Off, the controller is the paper's Eq. 34 exactly (bitwise: the committed reference data of the
+paper scenarios, tests/test_reference_data.py, do not change). On:
+- numpy: the output is the off output minus the term, to 1e-12 of |tau_c| (one subtraction
+  more, the same tanh), and the base channel, which has no dead zone, is bitwise unchanged;
+- the compiled kernel (controllers/kernel.c) against numpy: 1e-12 relative, as
+  tests/test_kernels.py holds every kernel (libm's tanh and numpy's differ by at most an ulp;
+  the inputs put s2 inside the boundary layer, where the slope k_r/eps is largest);
+- the pythonfmu FMU on both kernel paths against the pure controller: 1e-12 (as
+  tests/test_controller_fmus.py);
+- the monolithic practical_wAFA_robust loop (slow): joints over [18, 20] s within 5e-4 rad
+  (issue 21's goal) and the base no worse than practical_wAFA's (5.0e-3 rad measured; the bound
+  allows 10 %).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from controllers import chosen_values as cv
+from controllers import compiled as cc
+from controllers.dead_zone import DeadZoneParameters
+from controllers.dsc import SlowController, SlowControllerParameters, slow_table
+from orchestrator import scenarios
+from plant import table1
+from plant.fmu_parameters import ParameterError
+
+from .fmu_runner import open_fmu
+
+ON = SlowControllerParameters(robust_term=True)
+
+
+def _inputs(rng, ctrl, n=200):
+    """States and inputs with s2 = dq - v2d within a few boundary-layer widths."""
+    eps = ctrl.params.robust_width
+    for _ in range(n):
+        state = rng.normal(size=ctrl.n_state)
+        q, qd = np.array(table1.Q_DESIRED) + 0.1 * rng.normal(size=3), np.array(table1.Q_DESIRED)
+        dqd = 0.1 * rng.normal(size=3)
+        dq = state[:3] + 3 * eps * rng.normal(size=3)
+        yield state, q, dq, qd, dqd
+
+
+def test_off_by_default_and_labelled_as_ours():
+    assert SlowControllerParameters().robust_term is False
+    rows = {e.name: e for e in slow_table(table1.MODES)}
+    assert rows["robust_term"].start is False and "NOT IN THE PAPER" in rows["robust_term"].description
+    assert rows["robust_gain"].start == cv.ROBUST_GAIN and rows["robust_width"].start == cv.ROBUST_WIDTH
+    on = {n for n, sc in scenarios.SCENARIOS.items() if sc.parameters.get("slow_controller", {}).get("robust_term")}
+    assert on == {"paper_wAFA_robust", "practical_wAFA_robust"}
+    for name in on:
+        assert "not in the paper" in scenarios.SCENARIOS[name].description
+
+
+def test_default_gain_bounds_the_dead_zones_remainder():
+    """D(v) = m v + d(v), |d| <= m max(b_r, -b_l) (Wang et al. 2004): k_r above that bound for
+    the dead zone every shipped scenario binds (the default one: no scenario sets actuator.*)."""
+    assert not any("actuator" in sc.parameters for sc in scenarios.SCENARIOS.values())
+    dz = DeadZoneParameters()
+    bound = max(max(m * -b for m, b in zip(dz.m_l, dz.b_l)), max(m * b for m, b in zip(dz.m_r, dz.b_r)))
+    assert cv.ROBUST_GAIN == pytest.approx(cv.ROBUST_MARGIN * bound, rel=1e-15) and cv.ROBUST_MARGIN > 1
+
+
+def test_term_is_minus_gain_tanh_on_the_joints_only():
+    off, on = SlowController(SlowControllerParameters()), SlowController(ON)
+    k, eps = ON.robust_gain, ON.robust_width
+    for state, q, dq, qd, dqd in _inputs(np.random.default_rng(1), on):
+        a, b = off.output(state, q, dq, qd, dqd), on.output(state, q, dq, qd, dqd)
+        s2 = dq - state[:3]
+        assert a[0] == b[0]                                       # the base: no dead zone, no term
+        np.testing.assert_allclose(b[1:] - a[1:], -k * np.tanh(s2[1:] / eps), rtol=0, atol=1e-12 * np.abs(a).max())
+        # the state's evolution does not depend on the term (it has no state)
+        assert np.array_equal(off.update(state, q, dq, qd, dqd, 1e-3), on.update(state, q, dq, qd, dqd, 1e-3))
+
+
+CTRL_LIB, CTRL_WHY = cc.library()
+
+
+@pytest.mark.skipif(CTRL_LIB is None, reason=f"no compiled kernels here: {CTRL_WHY}")
+@pytest.mark.parametrize("use_approximator", [True, False])
+def test_kernel_matches_numpy_in_the_boundary_layer(use_approximator):
+    ctrl = SlowController(SlowControllerParameters(use_approximator=use_approximator, robust_term=True,
+                                                   robust_gain=7.0, robust_width=0.01))
+    kernel = cc.CompiledSlowController(ctrl, CTRL_LIB)
+    worst, out = 0.0, np.empty(3)
+    for state, q, dq, qd, dqd in _inputs(np.random.default_rng(2), ctrl):
+        kernel.output(state, np.concatenate([q, dq, qd, dqd]), out)
+        want = ctrl.output(state, q, dq, qd, dqd)
+        worst = max(worst, float(np.max(np.abs(out - want)) / np.max(np.abs(want))))
+    assert worst < 1e-12, worst
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("robust_gain", 0.0, "robust_gain=0.0: must be finite and > 0"),
+    ("robust_gain", -5.5, "robust_gain=-5.5: must be finite and > 0"),
+    ("robust_width", 0.0, "robust_width=0.0: must be finite and > 0"),
+    ("robust_width", math.inf, "robust_width=inf: must be finite and > 0"),
+])
+def test_invalid_parameters_are_refused_with_their_name(field, value, message):
+    with pytest.raises(ParameterError) as info:
+        SlowControllerParameters(**{field: value})
+    assert str(info.value) == message
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_fmu_matches_the_pure_controller(fmu_dir, compiled):
+    """The pythonfmu SlowController with robust_term on, inputs held over each step (as
+    tests/test_controller_fmus.py): its outputs equal the pure controller's to 1e-12."""
+    p = SlowControllerParameters(robust_term=True, robust_gain=6.0, robust_width=0.005)
+    ctrl = SlowController(p)
+    rng = np.random.default_rng(3)
+    names = [f"{x}{i}" for x in ("q", "dq", "qd", "dqd") for i in range(3)]
+    with open_fmu(fmu_dir / "SlowController.fmu", parameters={"robust_term": True, "robust_gain": 6.0,
+                                                              "robust_width": 0.005,
+                                                              "compiled_kernels": compiled}) as (s, vr):
+        state, h = None, 1e-3
+        for k in range(30):
+            q = np.array(table1.Q_DESIRED) + 0.01 * rng.normal(size=3)
+            qd, dqd = np.array(table1.Q_DESIRED), np.zeros(3)
+            dq = (state[:3] if state is not None else -p.c1 * (q - qd)) + 0.01 * rng.normal(size=3)
+            s.setReal([vr[n] for n in names], [float(v) for v in np.concatenate([q, dq, qd, dqd])])
+            if state is None:
+                state = ctrl.initial_state(q, dq, qd, dqd)
+            got = np.array(s.getReal([vr[f"tau_c{i}"] for i in range(3)]))
+            want = ctrl.output(state, q, dq, qd, dqd)
+            assert np.allclose(got, want, rtol=1e-12, atol=1e-12), (k, got, want)
+            s.doStep(k * h, h)
+            state = ctrl.update(state, q, dq, qd, dqd, h)
+
+
+@pytest.mark.slow
+def test_practical_robust_reaches_the_goal_monolithic():
+    """20 s of the continuous practical_wAFA_robust loop (~20 s wall): joints within 5e-4 rad
+    over [18, 20] s, the base within 1.1 x practical_wAFA's 5.0e-3 rad (docs/fidelity.md)."""
+    from orchestrator.monolithic import MonolithicConfig, simulate
+    r = simulate(MonolithicConfig.from_scenario("practical_wAFA_robust"))
+    assert r.success, r.message
+    e = r.max_abs_error(*table1.SCORE_WINDOW)
+    assert e[1] <= 5e-4 and e[2] <= 5e-4 and e[0] <= 1.1 * 5.0e-3, e
+
+
+def test_reversals_per_second_counts_sign_changes_in_the_window():
+    """orchestrator/metrics.py: sign changes per second over the window, exact zeros (a torque
+    inside the dead band) skipped; a 5 Hz square wave sampled every 1 ms has 10 per second."""
+    from orchestrator.metrics import trajectory_metrics
+    t = np.arange(0, 20001) * 1e-3
+    square = np.where(np.floor(t * 10 + 0.5) % 2 == 0, 1.0, -1.0)
+    banded = np.where(np.abs(square) > 0, square, 0.0) * (t % 0.2 > 0.05)    # zeros between the pulses
+    m = trajectory_metrics(t, (18.0, 20.0), [None] * 3, {}, {"tau": [square, banded, np.zeros_like(t)]})
+    rev = m["torque"]["tau"]["reversals_per_s"]
+    assert rev[0] == pytest.approx(10.0, abs=0.5) and rev[1] == pytest.approx(10.0, abs=0.5) and rev[2] == 0.0
+
+
+def test_report_puts_the_three_variants_side_by_side(tmp_path, monkeypatch):
+    from orchestrator import plots
+    from orchestrator.report import ALL_VARIANTS, write_report
+    from .test_report import expected_emax, synthetic
+    monkeypatch.setattr(plots, "all_figures", lambda *a, **k: [])      # the tables only (figures: test_report)
+    assert ALL_VARIANTS == ("wAFA", "woAFA", "wAFA_robust")
+    res = {"wAFA": synthetic((1e-3, 1e-2, 1e-2)), "woAFA": synthetic((1e-4, 2.6e-2, 1.3e-2)),
+           "wAFA_robust": synthetic((1e-3, 2e-4, 6e-5))}
+    text = write_report(res, tmp_path, {"errors": {}}).read_text()
+    section = text.split("## The three slow controllers side by side")[1].split("\n## ")[0]
+    assert "ours, not the paper's" in section
+    rows = [line for line in section.splitlines() if line.startswith("| DSC-")]
+    assert [r.split(" |")[0] for r in rows] == ["| DSC-wAFA", "| DSC-woAFA", "| DSC-wAFA_robust"]
+    assert f"{expected_emax(2e-4):.2e} / " in rows[2]          # joint 1's peak error of the robust run
+    # without the robust run (the paper's pair only) the section is not there
+    text = write_report({k: res[k] for k in ("wAFA", "woAFA")}, tmp_path / "two", {"errors": {}}).read_text()
+    assert "side by side" not in text
+
+
+def test_the_term_shrinks_the_largest_stable_step():
+    """orchestrator/stability.py (the dead zone replaced by its slope) on the practical plant:
+    the term's slope k_r / eps = 2750 N m s/rad is a velocity gain beside c2 = 20, and the
+    Gauss-Seidel limit falls from 4.08 ms (docs/stability.md) to ~33 us, below the shipped 1 ms
+    (docs/fidelity.md says so, and why the run at 1 ms still rests in the dead band); the
+    continuous loop stays stable (its poles in the left half-plane)."""
+    from orchestrator import stability
+    on = stability.stable_step("practical_wAFA_robust", rtol=0.05)["step"]
+    assert 2e-5 < on < 5e-5, on
+    rho = stability.spectral_radius
+    assert rho("practical_wAFA", 1e-3) < 1 < rho("practical_wAFA_robust", 1e-3)
+    assert np.max(np.real(stability.continuous_poles("practical_wAFA_robust"))) < 0
