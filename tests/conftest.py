@@ -104,6 +104,29 @@ def fmu_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def native_builds(fmu_dir, tmp_path_factory):
+    """A build folder as `spacerobot build` leaves it, once per session: fmus/ the session's
+    pythonfmu FMUs with their references attached, fmus/native and fmus/fmi3 the native FMI 2.0 and
+    3.0 FMUs made from them (with Windows binaries where mingw-w64 is found), ssp/native and
+    ssp/fmi3 the SSPs packed with them. Shared read-only by every native test module (one build of
+    the native FMUs instead of one per module); a test that changes it works on a copy."""
+    import shutil
+    from fmus import native_build
+    from orchestrator import runs, scenarios, validation
+    from plant import native
+    if native.find_compiler() is None:
+        pytest.skip("no C compiler found (set CC, or install cc/gcc/clang)")
+    root = tmp_path_factory.mktemp("native_builds")
+    (root / "fmus").mkdir()
+    for m in native_build.MODELS:
+        shutil.copy2(fmu_dir / f"{m}.fmu", root / "fmus")
+    validation.attach_references(root / "fmus", quiet=True)
+    ssds = {f"{name}.ssp": scenarios.SSD_DIR / f"{name}.ssd" for name in scenarios.SCENARIOS}
+    runs._build_native(root / "fmus", root / "ssp", ssds, compile_kernels=True, force=False, quiet=True)
+    return root
+
+
+@pytest.fixture(scope="session")
 def ssp_dir(fmu_dir, tmp_path_factory):
     from orchestrator import scenarios
     out = tmp_path_factory.mktemp("ssp")

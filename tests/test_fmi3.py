@@ -11,7 +11,6 @@ The validation kit's own 1e-9 of range (orchestrator/validation/tolerances.py) f
 from __future__ import annotations
 
 import ctypes
-import shutil
 import struct
 import zipfile
 from xml.etree import ElementTree as ET
@@ -29,7 +28,6 @@ from plant import native
 from tests.test_external_hosts import ECOS_COMPARED, needs_ecos, needs_libcosim, run_ecos
 
 MODELS = tuple(native_build.MODELS)
-SSDS = {f"{name}.ssp": scenarios.SSD_DIR / f"{name}.ssd" for name in scenarios.SCENARIOS}
 OK, WARNING, DISCARD, ERROR = range(4)
 H = 1e-3
 
@@ -106,26 +104,10 @@ def test_build_description_lists_what_the_binary_is_compiled_from(fmu_dir, tmp_p
 
 
 # ------------------------------------------------------------------ the built FMUs
-def native_builds(fmu_dir, tmp_path_factory):
-    """A build folder as `spacerobot build` leaves it: the session's pythonfmu FMUs with their
-    references attached, the native FMI 2.0 and FMI 3.0 FMUs and SSPs made from them. One folder
-    per session (under the base temporary folder): a second module calling this finds it built
-    (the build cache says so), as tests/test_source_fmus.py does."""
-    if native.find_compiler() is None:
-        pytest.skip("no C compiler found (set CC, or install cc/gcc/clang)")
-    root = tmp_path_factory.getbasetemp() / "native_builds"
-    if not (root / "fmus").is_dir():
-        (root / "fmus").mkdir(parents=True)
-        for m in MODELS:
-            shutil.copy2(fmu_dir / f"{m}.fmu", root / "fmus")
-        validation.attach_references(root / "fmus", quiet=True)
-    runs._build_native(root / "fmus", root / "ssp", SSDS, compile_kernels=True, force=False, quiet=True)
-    return root
-
-
 @pytest.fixture(scope="module")
-def build(fmu_dir, tmp_path_factory):
-    return native_builds(fmu_dir, tmp_path_factory)
+def build(native_builds):
+    """The session's build folder (tests/conftest.py `native_builds`)."""
+    return native_builds
 
 
 def run_cli(argv, capsys):

@@ -58,15 +58,10 @@ PARAMS = {"n_rules": 7, "nominal_mass_factor": 1.2, "l1": 1.3}
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    if native.find_compiler() is None:
-        pytest.skip("no C compiler found (set CC, or install cc/gcc/clang)")
-    from fmus.build import build_all
-    py = tmp_path_factory.mktemp("pythonfmu")
-    build_all([MODEL, FAST], out_dir=py, quiet=True, validate=False)
-    nat = tmp_path_factory.mktemp("native")
-    native_build.build_native(nat, [MODEL, FAST], pythonfmu_dir=py)      # (validates with fmpy)
-    return py / f"{MODEL}.fmu", nat / f"{MODEL}.fmu"
+def built(native_builds):
+    """(the pythonfmu SlowController, the native FMI 2.0 one made from it): the session's build
+    (tests/conftest.py `native_builds`)."""
+    return native_builds / "fmus" / f"{MODEL}.fmu", native_builds / "fmus" / "native" / f"{MODEL}.fmu"
 
 
 @pytest.fixture(scope="module")

@@ -36,15 +36,10 @@ H = 1e-3
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    if native.find_compiler() is None:
-        pytest.skip("no C compiler found (set CC, or install cc/gcc/clang)")
-    from fmus.build import build_all
-    py = tmp_path_factory.mktemp("pythonfmu")
-    build_all(list(MODELS), out_dir=py, quiet=True, validate=False)
-    nat = tmp_path_factory.mktemp("native")
-    native_build.build_native(nat, MODELS, pythonfmu_dir=py)      # (validates with fmpy)
-    return py, nat
+def built(native_builds):
+    """(the pythonfmu FMUs, the native FMI 2.0 FMUs made from them): the session's build
+    (tests/conftest.py `native_builds`; fmpy validate ran on every native FMU there)."""
+    return native_builds / "fmus", native_builds / "fmus" / "native"
 
 
 def dz_inputs(k):

@@ -13,7 +13,6 @@ thread pool.)"""
 from __future__ import annotations
 
 import re
-import shutil
 import zipfile
 
 import numpy as np
@@ -33,14 +32,9 @@ RTOL = 1e-9
 
 
 @pytest.fixture(scope="module")
-def native_ssp(fmu_dir, tmp_path_factory):
-    """build/ssp/native as `spacerobot build` leaves it, from the session's pythonfmu FMUs."""
-    if native.find_compiler() is None:
-        pytest.skip("no C compiler found (set CC, or install cc/gcc/clang)")
-    root = tmp_path_factory.mktemp("native_hosts")
-    shutil.copytree(fmu_dir, root / "fmus")
-    runs._build_native(root / "fmus", root / "ssp", SSDS, compile_kernels=True, force=False, quiet=True)
-    out = root / "ssp" / "native"
+def native_ssp(native_builds):
+    """build/ssp/native as `spacerobot build` leaves it (tests/conftest.py `native_builds`)."""
+    out = native_builds / "ssp" / "native"
     for name in SSDS:               # the native FMUs are what is packed
         with zipfile.ZipFile(out / name) as z:
             for m in ("SpaceRobotPlant", "SlowController", "FastController", "DeadZoneActuator", "Reference"):

@@ -38,15 +38,10 @@ PARAMS = {"zeta_xi1_1": 0.01, "zeta_chi": 0.02, "hub_mass1": 0.3, "hub_inertia2"
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    if native.find_compiler() is None:
-        pytest.skip("no C compiler found (set CC, or install cc/gcc/clang)")
-    from fmus.build import build_all
-    py = tmp_path_factory.mktemp("pythonfmu")
-    build_all([MODEL], out_dir=py, quiet=True, validate=False)
-    nat = tmp_path_factory.mktemp("native")
-    native_build.build_native(nat, [MODEL], pythonfmu_dir=py)      # (validates with fmpy)
-    return py / f"{MODEL}.fmu", nat / f"{MODEL}.fmu"
+def built(native_builds):
+    """(the pythonfmu plant, the native FMI 2.0 plant made from it): the session's build
+    (tests/conftest.py `native_builds`)."""
+    return native_builds / "fmus" / f"{MODEL}.fmu", native_builds / "fmus" / "native" / f"{MODEL}.fmu"
 
 
 def pulses(path):
@@ -270,6 +265,36 @@ def test_state_get_set_serialize_replays_exactly(built):
         assert data[:8] == b"SRFMUST1"
     finally:
         f.free()
+
+
+def test_invariants_computed_when_read_equal_reading_them_every_step(built):
+    """The energy and angular momentum are computed only when read (plant.c `lazy`, model.h):
+    read once after 50 steps that read only the state, and from an FMU state saved before they
+    were read (restored into another instance), they are bitwise those of an instance that read
+    every output at every step."""
+    inputs = pulses(built[1])
+    every, _ = run(built[1], n=50)
+    f, g = Fmu(built[1], "lazy").instantiate(), Fmu(built[1], "restored").instantiate()
+    try:
+        f.initialize()
+        g.initialize()
+        state_only = [n for n in f.outputs if n not in ("energy", "angular_momentum")]
+        for k in range(50):
+            f.set(f.inputs, list(inputs[k]))
+            f.get(state_only)
+            assert f.fmi2DoStep(f.component, k * H, H, 1) == OK
+        f.set(f.inputs, list(inputs[50]))
+        s = f.slave.getFMUstate()
+        state = g.slave.deSerializeFMUstate(bytes(f.slave.serializeFMUstate(s)))
+        f.slave.freeFMUstate(s)
+        g.slave.setFMUstate(state)
+        g.slave.freeFMUstate(state)
+        assert f.get().tobytes() == every[50].tobytes()
+        assert g.get().tobytes() == every[50].tobytes()
+        assert every[50][f.outputs.index("energy")] != every[0][f.outputs.index("energy")]
+    finally:
+        f.free()
+        g.free()
 
 
 def test_state_of_other_parameters_rebuilds_the_set_up(built):

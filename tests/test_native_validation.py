@@ -37,17 +37,11 @@ def _kit(path):
 
 
 @pytest.fixture(scope="module")
-def build(fmu_dir, tmp_path_factory):
-    """A build folder as `spacerobot build` leaves it: the session's pythonfmu FMUs with their
-    references attached, and the native FMUs and SSPs made from them."""
-    if native.find_compiler() is None:
-        pytest.skip("no C compiler found (set CC, or install cc/gcc/clang)")
-    root = tmp_path_factory.mktemp("native_kit")
-    (root / "fmus").mkdir()
-    for m in MODELS:
-        shutil.copy2(fmu_dir / f"{m}.fmu", root / "fmus")
-    validation.attach_references(root / "fmus", quiet=True)
-    runs._build_native(root / "fmus", root / "ssp", SSDS, compile_kernels=True, force=False, quiet=True)
+def build(native_builds, tmp_path_factory):
+    """A build folder as `spacerobot build` leaves it (the session's, tests/conftest.py
+    `native_builds`), copied: a test here rewrites kits and rebuilds."""
+    root = tmp_path_factory.mktemp("native_kit") / "build"
+    shutil.copytree(native_builds, root)
     return root
 
 

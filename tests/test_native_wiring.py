@@ -4,7 +4,6 @@
 pythonfmu ones; native and pythonfmu FMUs mix in one system; no compiler, no native FMUs."""
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -32,15 +31,10 @@ def _build_native(build, capsys):
 
 
 @pytest.fixture(scope="module")
-def build(fmu_dir, tmp_path_factory):
+def build(native_builds):
     """A build folder as `spacerobot build` leaves it: the session's pythonfmu FMUs, and the
-    native FMUs and SSPs that build() makes from them."""
-    if native.find_compiler() is None:
-        pytest.skip("no C compiler found (set CC, or install cc/gcc/clang)")
-    root = tmp_path_factory.mktemp("native_build")
-    shutil.copytree(fmu_dir, root / "fmus")
-    runs._build_native(root / "fmus", root / "ssp", SSDS, compile_kernels=True, force=False, quiet=True)
-    return root
+    native FMUs and SSPs that build() makes from them (tests/conftest.py `native_builds`)."""
+    return native_builds
 
 
 def test_build_makes_native_fmus_and_ssps_then_reuses_them(build, capsys):

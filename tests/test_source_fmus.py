@@ -20,7 +20,6 @@ import pytest
 
 from fmus import native_build
 from orchestrator.cli import main
-from tests.test_fmi3 import native_builds
 
 pytestmark = pytest.mark.slow      # builds the native FMUs, then one CMake build per case (~10 s each)
 # (folder under build/fmus, model): every model once, each standard's wrapper on at least two
@@ -29,10 +28,10 @@ CASES = [("fmi3", "SpaceRobotPlant"), ("fmi3", "DeadZoneActuator"), ("fmi3", "Re
 
 
 @pytest.fixture(scope="module")
-def build(fmu_dir, tmp_path_factory):
+def build(native_builds):
     """The native FMI 2.0 and FMI 3.0 FMUs as `spacerobot build` makes them, with their kits (the
-    session's, shared with tests/test_fmi3.py)."""
-    return native_builds(fmu_dir, tmp_path_factory) / "fmus"
+    session's, tests/conftest.py `native_builds`)."""
+    return native_builds / "fmus"
 
 
 def _cmake_path() -> str:

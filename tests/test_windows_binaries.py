@@ -74,15 +74,12 @@ def _unzip(path, folder):
 
 
 @pytest.fixture(scope="module")
-def built(fmu_dir, tmp_path_factory):
-    """{fmi: {model: FMU}}: the five native FMUs of each standard with their Windows binaries,
-    from the session's pythonfmu FMUs."""
+def built(native_builds):
+    """{fmi: {model: FMU}}: the five native FMUs of each standard with their Windows binaries
+    (the session's build, tests/conftest.py `native_builds`)."""
     _cross()
-    if native.find_compiler() is None:
-        pytest.skip("no C compiler found (set CC, or install cc/gcc/clang)")
-    out = tmp_path_factory.mktemp("native_windows")
-    return {fmi: native_build.build_native(out / fmi, MODELS, pythonfmu_dir=fmu_dir, validate=False, fmi=fmi)
-            for fmi in FMI}
+    folders = {"2.0": "native", "3.0": "fmi3"}
+    return {fmi: {m: native_builds / "fmus" / folders[fmi] / f"{m}.fmu" for m in MODELS} for fmi in FMI}
 
 
 def _compile_host(cc, source, out, windows):
