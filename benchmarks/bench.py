@@ -388,9 +388,12 @@ def _recording_per_step(spec, h, T, repeats):
 
 
 def _bare_per_step(spec, h, T, repeats):
-    """The same raw FMI calls in the same Gauss-Seidel order, with no master around them."""
+    """The same raw FMI calls in the same Gauss-Seidel order, with the same prebuilt ctypes
+    arguments as our master (orchestrator/master.py `_plan`), with no master around them (no
+    gather, no status check, no recording)."""
+    import ctypes
     from orchestrator.fmu import Fmu
-    from orchestrator.master import _Layout, execution_order
+    from orchestrator.master import _Layout, _component, _plan, execution_order
     instances = {n: Fmu(p, n) for n, p in spec.components.items()}
     try:
         order = execution_order(spec, instances)
@@ -400,24 +403,19 @@ def _bare_per_step(spec, h, T, repeats):
             inst.instantiate()
             inst.initialize()
         io = [layout.io[n] for n in order]
-        ff = [(x.inst.fmi2SetReal, x.inst.fmi2GetReal, x.inst.component, x.in_vr, x.n_in, x.in_ptr, x.out_vr,
-               x.n_out, x.out_ptr) for x in io]
+        calls = [(f, args) for f, args, *_ in _plan(io, False)[(False, False)]]
+        steps = [(x.inst.fmi2DoStep, _component(x)) for x in io]
+        h_arg, one = ctypes.c_double(h), ctypes.c_int(1)
         n = int(round(T / h))
         best = float("inf")
         for _ in range(repeats):
             t0 = time.perf_counter()
             for k in range(n):
                 t = k * h
-                for (fset, fget, c, ivr, nin, iptr, ovr, nout, optr), x in zip(ff, io):
-                    if nin and x.inst.feedthrough:
-                        fset(c, ivr, nin, iptr)
-                    if nout:
-                        fget(c, ovr, nout, optr)
-                for (fset, fget, c, ivr, nin, iptr, *_), x in zip(ff, io):
-                    if nin and not x.inst.feedthrough:
-                        fset(c, ivr, nin, iptr)
-                for x in io:
-                    x.inst.fmi2DoStep(x.inst.component, t, h, 1)
+                for f, args in calls:
+                    f(*args)
+                for f, c in steps:
+                    f(c, t, h_arg, one)
             best = min(best, (time.perf_counter() - t0) / n)
         return best
     finally:

@@ -20,8 +20,10 @@ FMPy itself runs one FMU at a time).
 
 Each FMU's outputs are read by one fmi2GetReal per step straight into its block of the value
 buffer: one value-reference list per FMU, [exchanged..., record-only...], read whole at
-recording steps and its exchanged prefix at the others. Its inputs are gathered from the
-buffer by one numpy `take` and set by one fmi2SetReal, through fmpy's raw ctypes functions. A
+recording steps and its exchanged prefix at the others. Its inputs are set by one fmi2SetReal
+straight from the buffer when they are one run of it (in order), else gathered by one numpy
+`take` first, through fmpy's raw ctypes functions, with every argument but the time built once
+before the loop (`_plan`: a list of calls per kind of step). A
 failing FMI call stops the run with an `FmuCallError` naming the instance, the function, its
 status and the time (and the FMU's last log line); the results up to there are kept.
 
@@ -36,6 +38,7 @@ advances interval by interval through this loop.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import sys
 import time as _time
@@ -137,7 +140,8 @@ class _Io:
     """One FMU's exchange, resolved to raw FMI arguments: one value-reference list `out_vr`,
     [exchanged..., record-only...], read into values[out_at:out_at + n_out + n_rec] at recording
     steps (n_read = n_out + n_rec) and its exchanged prefix values[out_at:out_at + n_out] at the
-    others; its inputs gathered from values[sources]."""
+    others; its inputs gathered from values[sources] into in_buf (`gather`), or, when sources is
+    one run of the buffer in order, read there (in_ptr points into values)."""
 
     inst: Fmu
     in_vr: object
@@ -149,6 +153,7 @@ class _Io:
     n_out: int
     out_ptr: object
     n_rec: int
+    gather: bool = True
 
 
 class _Layout:
@@ -182,10 +187,12 @@ class _Layout:
             ex, out_at, ro = blocks[n]
             conns = [c for c in spec.connections if c.dst == n]
             in_buf = np.zeros(max(1, len(conns)))
+            sources = np.array([index[(c.src, c.src_var)] for c in conns], dtype=int)
+            run = len(conns) > 0 and bool(np.all(sources == sources[0] + np.arange(len(conns))))
             self.io[n] = _Io(inst, vr_array([inst.vr[c.dst_var] for c in conns]), len(conns), in_buf,
-                             double_pointer(in_buf), np.array([index[(c.src, c.src_var)] for c in conns], dtype=int),
-                             vr_array([inst.vr[v] for v in ex + ro]), len(ex), double_pointer(self.values, out_at),
-                             len(ro))
+                             double_pointer(self.values, int(sources[0])) if run else double_pointer(in_buf),
+                             sources, vr_array([inst.vr[v] for v in ex + ro]), len(ex),
+                             double_pointer(self.values, out_at), len(ro), gather=not run)
         self.record_index = np.array([index[r] for r in record], dtype=int)
         self.times = np.empty(n_rows)
         self.data = np.empty((n_rows, len(record)))
@@ -197,7 +204,7 @@ class _Layout:
 
     def record(self, t: float):
         self.times[self.n_rows] = t
-        np.take(self.values, self.record_index, out=self.data[self.n_rows])
+        self.values.take(self.record_index, out=self.data[self.n_rows], mode="clip")   # (valid indices: _exchange)
         self.n_rows += 1
 
 
@@ -393,25 +400,27 @@ class CoSimulation:
         io = [layout.io[n] for n in self.order]
         values = layout.values
         jacobi = self.algorithm == "jacobi"
+        plan = _plan(io, jacobi)
+        step_calls = [(x.inst.raw_do_step, _component(x), ctypes.c_int(1) if x.inst.fmi == "2.0" else True, x)
+                      for x in io]
+        ticks = self.ticks
+        h_arg = ctypes.c_double(h) if ticks is None else None     # (bitwise the same double)
         interrupt = self._interrupt
         t_exchange = t_step = 0.0
         next_report = 0.1
         t = start
         try:
             for k in range(k_from, k_to + 1):
-                if self.ticks is None:
+                if ticks is None:
                     t = start + k * h
                 else:
-                    n_ticks, tps = self.ticks
+                    n_ticks, tps = ticks
                     t = start + k * n_ticks / tps
                     h = start + (k + 1) * n_ticks / tps - t
                 t0 = _time.perf_counter()
                 recording = k % dec == 0 or k == n_steps
                 if k != skip:
-                    if jacobi and k > 0:
-                        _exchange_jacobi(io, values, recording)
-                    else:
-                        _exchange_gauss_seidel(io, values, recording)
+                    _exchange(plan[(jacobi and k > 0, recording)], values)
                     if recording:
                         record(t)
                 if k == k_to:
@@ -421,8 +430,9 @@ class CoSimulation:
                     raise Interrupted(f"interrupted (Ctrl-C) at t={t:.9g} s of {self.stop_time:g} s (step {k} of "
                                       f"{n_steps}); the results up to there are kept", time=t)
                 t1 = _time.perf_counter()
-                for x in io:
-                    status = x.inst.raw_do_step(x.inst.component, t, h, 1)
+                hk = h if h_arg is None else h_arg
+                for do_step, c, no_set, x in step_calls:
+                    status = do_step(c, t, hk, no_set)
                     if status > 1:
                         raise _CallFailed(x.inst, x.inst.call("DoStep"), status)
                 t_exchange += t1 - t0
@@ -454,38 +464,56 @@ class _CallFailed(Exception):
         self.inst, self.function, self.status = inst, function, status
 
 
-def _set_inputs(x: _Io, values: np.ndarray):
-    np.take(values, x.sources, out=x.in_buf)
-    status = x.inst.raw_set_real(x.inst.component, x.in_vr, x.n_in, x.in_ptr)
-    if status > 1:
-        raise _CallFailed(x.inst, x.inst.call("SetReal"), status)
+def _component(x: _Io):
+    """The instance's component as the c_void_p the raw functions take (converted once)."""
+    return ctypes.c_void_p(x.inst.component)
 
 
-def _get_outputs(x: _Io, recording: bool):
-    """One fmi2GetReal: the exchanged and (at recording steps) the record-only outputs."""
-    n = x.n_out + x.n_rec if recording else x.n_out
-    if n:
-        status = x.inst.raw_get_real(x.inst.component, x.out_vr, n, x.out_ptr)
+def _plan(io: Sequence[_Io], jacobi: bool) -> Dict[Tuple[bool, bool], list]:
+    """The exchange as lists of raw calls, {(Jacobi, recording): [(function, arguments, sources
+    or None, gather buffer, _Io, call name), ...]}, every argument built once (ctypes converts
+    its own instances fastest):
+
+    Gauss-Seidel: outputs known at t first (no feedthrough), then the algebraic chain in
+    dependency order, then the inputs of the FMUs without feedthrough.
+    Jacobi (after t_0): every output from the state and the inputs set at the previous step,
+    then every input."""
+
+    def set_call(x):
+        return (x.inst.raw_set_real, (_component(x), ctypes.cast(x.in_vr, ctypes.POINTER(ctypes.c_uint)),
+                                      ctypes.c_size_t(x.n_in), x.in_ptr),
+                x.sources if x.gather else None, x.in_buf, x, "SetReal")
+
+    def get_call(x, recording):
+        n = x.n_out + x.n_rec if recording else x.n_out
+        if not n:
+            return []
+        return [(x.inst.raw_get_real, (_component(x), ctypes.cast(x.out_vr, ctypes.POINTER(ctypes.c_uint)),
+                                       ctypes.c_size_t(n), x.out_ptr), None, None, x, "GetReal")]
+
+    plan = {}
+    for recording in (False, True):
+        calls = []
+        for x in io:
+            if x.inst.feedthrough and x.n_in:
+                calls.append(set_call(x))
+            calls += get_call(x, recording)
+        calls += [set_call(x) for x in io if not x.inst.feedthrough and x.n_in]
+        plan[(False, recording)] = calls
+        if jacobi:
+            plan[(True, recording)] = ([c for x in io for c in get_call(x, recording)] +
+                                       [set_call(x) for x in io if x.n_in])
+    return plan
+
+
+def _exchange(calls: list, values: np.ndarray):
+    """One exchange of `_plan`: each input gathered if it must be, then the call. (The gather
+    is the array's `take` with mode "clip", the indices being valid: numpy buffers `out` in
+    mode "raise", and np.take's dispatch costs more than the copy of a few values.)"""
+    take = values.take
+    for function, args, sources, buf, x, name in calls:
+        if sources is not None:
+            take(sources, out=buf, mode="clip")
+        status = function(*args)
         if status > 1:
-            raise _CallFailed(x.inst, x.inst.call("GetReal"), status)
-
-
-def _exchange_gauss_seidel(io: Sequence[_Io], values: np.ndarray, recording: bool):
-    """Outputs known at t first (no feedthrough), then the algebraic chain in dependency order,
-    then the inputs of the FMUs without feedthrough."""
-    for x in io:
-        if x.inst.feedthrough and x.n_in:
-            _set_inputs(x, values)
-        _get_outputs(x, recording)
-    for x in io:
-        if not x.inst.feedthrough and x.n_in:
-            _set_inputs(x, values)
-
-
-def _exchange_jacobi(io: Sequence[_Io], values: np.ndarray, recording: bool):
-    """Every output from the state and the inputs set at the previous step, then every input."""
-    for x in io:
-        _get_outputs(x, recording)
-    for x in io:
-        if x.n_in:
-            _set_inputs(x, values)
+            raise _CallFailed(x.inst, x.inst.call(name), status)

@@ -274,14 +274,20 @@ def test_one_get_real_per_fmu_and_step(ssp_dir, monkeypatch):
     """Each FMU is read by one fmi2GetReal per step: its exchanged prefix at non-recording
     steps, the exchanged and record-only outputs together at recording steps (one contiguous
     value-reference list)."""
-    import orchestrator.master as master
+    import orchestrator.fmu as fmu_module
     calls = []
-    real = master._get_outputs
+    real = fmu_module.Fmu.instantiate
 
-    def counting(x, recording):
-        calls.append((x.inst.name, recording))
-        return real(x, recording)
-    monkeypatch.setattr(master, "_get_outputs", counting)
+    def instantiate(self):          # each instance's raw fmi2GetReal counted
+        real(self)
+        get = self.raw_get_real
+
+        def counting(c, vr, n, values):
+            calls.append(self.name)
+            return get(c, vr, n, values)
+        self.raw_get_real = counting
+        return self
+    monkeypatch.setattr(fmu_module.Fmu, "instantiate", instantiate)
     sim = CoSimulation(scenarios.load("paper_wAFA", ssp_dir), 5e-5, 1e-3, decimation=4, quiet=True)
     r = sim.run()
     n_fmus = len(sim.order)

@@ -211,7 +211,18 @@ static void free_work(const sr_instance *c, void *work)
     c->release(work);
 }
 
-static void outputs_now(sr_instance *c) { c->m->outputs(c->v, c->work, c->state, c->time); }
+static void outputs_now(sr_instance *c)
+{
+    c->m->outputs(c->v, c->work, c->state, c->time);
+    c->lazy_stale = c->m->lazy_outputs != NULL;
+}
+
+/* The model's lazy outputs (model.h) brought up to date with the state. */
+static void lazy_now(sr_instance *c)
+{
+    c->m->lazy_outputs(c->v, c->work, c->state);
+    c->lazy_stale = 0;
+}
 
 /* Direct feedthrough computed on read; before initialization ends, from the current parameters
  * (fmus/base.py _refresh_outputs). */
@@ -278,7 +289,7 @@ static void start_values(sr_instance *c)
     for (i = 0; i < c->m->n_vars; i++) c->v[i] = c->good[i] = c->m->vars[i].start;
     memset(c->state, 0, (c->n_state ? c->n_state : 1) * sizeof(double));
     c->phase = SR_INSTANTIATED;
-    c->initialized = c->failed = c->nonfinite = 0;
+    c->initialized = c->failed = c->nonfinite = c->lazy_stale = 0;
     c->dirty = 1;
     c->preview_valid = c->preview_broken = 0;
     c->time = 0.0;
@@ -695,6 +706,12 @@ int sr_get(sr_instance *c, const char *call, const unsigned int vr[], size_t nvr
     size_t i;
     if (bad_vr(c, call, vr, nvr, values, type)) return SR_ERROR;
     if (type == SR_REAL && (c->dirty || !c->initialized)) refresh(c);
+    if (c->lazy_stale)
+        for (i = 0; i < nvr; i++)
+            if (c->m->lazy(vr[i])) {
+                lazy_now(c);
+                break;
+            }
     for (i = 0; i < nvr; i++) store(values, i, c->v[vr[i]]);
     return SR_OK;
 }
@@ -749,6 +766,7 @@ int sr_get_state(sr_instance *c, const char *call, void **FMUstate)
     size_t size;
     if (!FMUstate) return sr_refuse(c, "%s: %s is NULL", call, c->api->state_word);
     if (fit_state(c)) return sr_refuse(c, "%s: out of memory", call);
+    if (c->lazy_stale) lazy_now(c);      /* a state holds every output's value */
     size = encode(c, NULL);
     s = (State *)*FMUstate;
     if (s && s->tag != STATE_OBJECT) return sr_refuse(c, "%s: *%s is not a state of this FMU", call, c->api->state_word);
@@ -800,6 +818,7 @@ int sr_set_state(sr_instance *c, const char *call, const void *FMUstate)
         c->nonfinite = inputs_nonfinite(c);
         c->preview_valid = 0;
         c->dirty = 1;
+        c->lazy_stale = 0;           /* (saved with its lazy outputs computed) */
     }
     if (v) c->release(v);
     if (state) c->release(state);

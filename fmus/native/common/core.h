@@ -47,6 +47,7 @@ struct sr_instance {
     char *name;
     int phase, initialized, failed;
     int dirty, preview_valid, preview_broken, nonfinite;
+    int lazy_stale;             /* the model's lazy outputs not computed since its last `outputs` */
     double time;
     double *v, *good, *state;
     size_t n_state;             /* doubles in state */

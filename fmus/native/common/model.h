@@ -82,6 +82,12 @@ typedef struct {
      * any parameter values, valid or not; the wrapper sizes the state before `reset` and saves it
      * with its size, checked against this function of the saved parameters on restore. */
     size_t (*state_size)(const double *v);
+    /* Outputs computed only when read (NULL: none; models without direct feedthrough): `lazy(vr)`
+     * is nonzero for the outputs that `lazy_outputs` computes into v from the state (the plant's
+     * energy and angular momentum). After each `outputs` the wrapper calls `lazy_outputs` once,
+     * at the first get that reads one of them or before an FMU state is saved; never otherwise. */
+    int (*lazy)(unsigned int vr);
+    void (*lazy_outputs)(double *v, const void *work, const double *state);
 } sr_model;
 
 extern const sr_model SR_MODEL;

@@ -12,8 +12,9 @@
  * instance (or per restored state's check), freed by `release`.
  *
  * State: y = [x; x'] (docs/conventions.md order). Outputs: y, and the energy and angular
- * momentum of sr_plant_invariants. doStep: the failures of fmus/plant_fmu.py (StepFailure
- * texts: the Cholesky failure, the divergence limit, the small-deflection bound) and
+ * momentum of sr_plant_invariants (computed only when read: `lazy`, model.h). doStep: the
+ * failures of fmus/plant_fmu.py (StepFailure texts: the Cholesky failure, the divergence limit,
+ * the small-deflection bound) and
  * PlantIntegrator.substeps' refusal (as fmus/base.py reports a ValueError). compiled_kernels is
  * accepted and has no effect (this FMU is the compiled kernel).
  */
@@ -207,10 +208,19 @@ static void reset(const double *v, const void *work, double *state)
 static void outputs(double *v, const void *work, const double *state, double t)
 {
     const Work *w = (const Work *)work;
-    double inv[2];
     int k;
     (void)t;
     for (k = 0; k < 2 * NX; k++) v[w->out_vr[k]] = state[k];
+}
+
+/* The invariants, computed only when read (as the pythonfmu FMU's getters do): a mass matrix
+ * and M v, a quarter of an RK4 substep, saved on every step nobody reads them. */
+static int lazy(unsigned int vr) { return vr == VR_energy || vr == VR_angular_momentum; }
+
+static void invariants(double *v, const void *work, const double *state)
+{
+    const Work *w = (const Work *)work;
+    double inv[2];
     sr_plant_invariants(&w->P, state, inv);
     v[VR_energy] = inv[0];
     v[VR_angular_momentum] = inv[1];
@@ -292,4 +302,4 @@ static int step(const double *v, const void *work, double *state, double t, doub
 }
 
 const sr_model SR_MODEL = {SR_IDENTIFIER, SR_GUID, SR_N_VARS, SR_VARS, 0, 2 * NX, sizeof(Work),
-                           setup, reset, outputs, step, release};
+                           setup, reset, outputs, step, release, NULL, lazy, invariants};
