@@ -626,3 +626,13 @@ def test_quick_studies_run(client, tmp_path):
     assert m.loc[("jacobi", 0.0, 1.0), "stable_step"] == pytest.approx(17.0e-6, rel=3e-3)
     assert json.loads(next((tmp_path / "fidelity" / "points").glob("*.json")).read_text())["task"]["kind"] == \
         "monolithic"
+
+
+def test_the_docs_key_table_is_the_specs():
+    """docs/sweeps.md's table of spec keys is what orchestrator/sweeps/spec.py `key_table` writes from
+    the rules the parser uses (one source): a key added, renamed or re-documented in the code and not
+    in the page (or the reverse) fails here."""
+    from orchestrator import scenarios
+    from orchestrator.sweeps.spec import key_table
+    page = (Path(__file__).resolve().parents[1] / "docs" / "sweeps.md").read_text()
+    assert key_table(scenarios.SCENARIOS) in page

@@ -1,7 +1,8 @@
 """Reading and checking a sweep spec (docs/sweeps.md): `load_spec` (a TOML file) and
 `parse_spec` (a dict). Every mistake is one SweepSpecError naming the file, the table, the key
-and the value. The kinds' rules are the table spec.KINDS; each top-level setting has one rule
-(SETTINGS); each design table one reader (`_Checker.read_<table>`)."""
+and the value. The rules are spec.py's tables: each top-level setting's (SETTINGS: its check,
+default and kinds), each distribution's (Distribution.RULES); each design table has one reader
+(`_Checker.read_<table>`)."""
 from __future__ import annotations
 
 import difflib
@@ -11,10 +12,9 @@ from typing import Dict, Iterable, Mapping, Optional
 from .. import scenarios
 from ..errors import SystemSpecError
 from ..loop import parameter_kinds
-from ..master import ALGORITHMS, whole_steps
 from ..overrides import KIND_NAMES, check_value
-from .spec import KINDS, SETTINGS, SPECIAL_KEYS, TABLES, TOP_KEYS, Distribution, KindRule, SweepSpec, SweepSpecError, \
-    SettingsContext, is_number
+from .spec import DEFAULT_KIND, KINDS, SETTINGS, SPECIAL_KEYS, SSP_KINDS, TABLES, TOP_KEYS, Distribution, \
+    SettingsContext, SweepSpec, SweepSpecError, is_number, one_of
 
 try:
     import tomllib
@@ -98,15 +98,13 @@ def parse_spec(raw: Mapping, path: Optional[Path] = None) -> SweepSpec:
     if unknown:
         raise SweepSpecError(f"{where}: unknown key {unknown[0]!r}{_suggest(unknown[0], TOP_KEYS)}; "
                              f"known: {', '.join(TOP_KEYS)}")
-    kind = raw.get("kind", "cosimulation")
-    if kind not in KINDS:
-        raise SweepSpecError(f"{where}: kind = {kind!r}: must be one of {', '.join(KINDS)}")
-    rule, scenario, shipped = KINDS[kind], raw.get("scenario"), ", ".join(scenarios.SCENARIOS)
+    kind, scenario, shipped = raw.get("kind", DEFAULT_KIND), raw.get("scenario"), ", ".join(scenarios.SCENARIOS)
+    one_of(where, "kind", kind, KINDS)
     if not isinstance(scenario, str) or not scenario:
         raise SweepSpecError(f"{where}: scenario: required, a shipped scenario ({shipped}) or an .ssp file")
     ssp_path = None
     if scenario.endswith(".ssp"):
-        if not rule.ssp:
+        if kind not in SSP_KINDS:
             raise SweepSpecError(f"{where}: scenario = {scenario!r}: the {kind} kind runs the pure models of a "
                                  f"shipped scenario ({shipped}), not an .ssp file")
         ssp_path = Path(scenario) if Path(scenario).is_absolute() or path is None else path.parent / scenario
@@ -121,16 +119,14 @@ def parse_spec(raw: Mapping, path: Optional[Path] = None) -> SweepSpec:
     else:
         raise SweepSpecError(f"{where}: scenario = {scenario!r}: not a shipped scenario ({shipped}) nor an .ssp "
                              f"file" + _suggest(scenario, scenarios.SCENARIOS))
-    for key, read in SETTINGS.items():
-        if key in rule.settings:
-            context.values[key] = read(context)
+    for key, setting in SETTINGS.items():
+        if kind in setting.kinds:
+            context.values[key] = setting.read(context)
         elif key in raw:
             raise SweepSpecError(f"{where}: {key}: not used by the {kind} kind")
-    v = context.values.get
-    spec = SweepSpec(path, kind, scenario, ssp_path, v("stop_time"), v("step"), v("algorithm"), v("window"),
-                     v("output_interval"), description=str(raw.get("description", "")), kinds=kinds,
-                     fmus=v("fmus") or "pythonfmu")
-    check = _Checker(where, spec, rule)
+    spec = SweepSpec(path, kind, scenario, ssp_path, description=str(raw.get("description", "")), kinds=kinds,
+                     **context.values)
+    check = _Checker(where, spec)
     if spec.step is not None:
         check.value("top level", "step", "step", spec.step)
     for table in TABLES:
@@ -149,8 +145,8 @@ class _Checker:
     """Reads the design tables into the spec: each key checked against the system's parameters
     and the kind, each value typed by the one check of every override (overrides.py `check_value`)."""
 
-    def __init__(self, where: str, spec: SweepSpec, rule: KindRule):
-        self.where, self.spec, self.rule, self.seen = where, spec, rule, {}
+    def __init__(self, where: str, spec: SweepSpec):
+        self.where, self.spec, self.seen = where, spec, {}
 
     def key(self, table: str, key: str) -> str:
         """The parameter kind of `key` ("real", "integer", "boolean") or the special key."""
@@ -159,7 +155,7 @@ class _Checker:
             if table in ("set", "random"):
                 raise SweepSpecError(f"{w}: {key!r} cannot be in [{table}] (set it at the top, or list it in "
                                      f"[grid] or [[points]])")
-            if key not in self.rule.settings:
+            if self.spec.kind not in SETTINGS[key].kinds:
                 raise SweepSpecError(f"{w}: a {self.spec.kind} run has no {SPECIAL_KEYS[key]}")
             return key
         if "." not in key:
@@ -179,13 +175,9 @@ class _Checker:
                 return check_value(*key.split(".", 1), v, kind)
             except SystemSpecError as exc:
                 raise SweepSpecError(f"{w}: {exc}") from None
-        if kind == "algorithm" and v not in ALGORITHMS:
-            raise SweepSpecError(f"{w}: must be one of {', '.join(ALGORITHMS)}")
-        if kind == "step" and not (is_number(v) and v > 0):
-            raise SweepSpecError(f"{w}: must be a step > 0 in s")
-        stop = self.spec.stop_time
-        if kind == "step" and stop is not None and whole_steps(stop, v) is None:
-            raise SweepSpecError(f"{w}: does not divide stop_time {stop:g} ({stop / v:.6g} steps)")
+        problem = SETTINGS[kind].problem(v, self.spec.stop_time)
+        if problem:
+            raise SweepSpecError(f"{w}: {problem}")
         return v
 
     def claim(self, key: str, table: str) -> str:
@@ -227,11 +219,10 @@ class _Checker:
         if not rnd:
             return
         samples, seed = rnd.pop("samples", None), rnd.pop("seed", None)
-        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
-            raise SweepSpecError(f"{self.where}: [random] samples = {samples!r}: required, an integer >= 1")
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-            raise SweepSpecError(f"{self.where}: [random] seed = {seed!r}: required, an integer >= 0 (it makes the "
-                                 f"design reproducible)")
+        for name, v, least, why in (("samples", samples, 1, ""),
+                                    ("seed", seed, 0, " (it makes the design reproducible)")):
+            if not isinstance(v, int) or isinstance(v, bool) or v < least:
+                raise SweepSpecError(f"{self.where}: [random] {name} = {v!r}: required, an integer >= {least}{why}")
         if not rnd:
             raise SweepSpecError(f"{self.where}: [random] has samples and seed but no key to draw")
         self.spec.samples, self.spec.seed = samples, seed
@@ -255,11 +246,9 @@ class _Checker:
         if len(args) != 2 or not all(map(is_number, args)):
             raise SweepSpecError(f"{w}: {name} takes two numbers")
         a, b = map(float, args)
-        need = {"uniform": (a < b, "uniform [a, b] needs a < b"),
-                "loguniform": (0 < a < b, "loguniform [a, b] needs 0 < a < b"),
-                "normal": (b > 0, "normal [mu, sigma] needs sigma > 0")}[name]
-        if not need[0]:
-            raise SweepSpecError(f"{w}: {need[1]}")
+        holds, need, _ = Distribution.RULES[name]
+        if not holds(a, b):
+            raise SweepSpecError(f"{w}: {need}")
         return Distribution(name, (a, b))
 
     def read_follow(self, table: dict) -> None:

@@ -82,6 +82,21 @@ def _paper_lines(line, m: str, **style) -> None:
             line(PAPER["e_max"][v][i], ls=ls, label=f"paper DSC-{v}", **style)
 
 
+def _figure(n: int, width: float, height: float, cols: int = 0):
+    """(figure, axes) of n panels of width x height inches, `cols` (default all) to a row."""
+    cols = cols or n
+    rows = math.ceil(n / cols)
+    return plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+
+
+def _finish(fig, axs, title: str, path: Path, legend: float = 7, fontsize: float = 9) -> Path:
+    """The first panel's legend (unless `legend` is 0), the title, the file."""
+    if legend:
+        axs[0][0].legend(fontsize=legend)
+    fig.suptitle(title, fontsize=fontsize)
+    return save_figure(fig, path)
+
+
 def _log_ok(values) -> bool:
     """Positive values spanning some range: a log axis."""
     v = np.asarray(values, float)
@@ -90,7 +105,7 @@ def _log_ok(values) -> bool:
 
 
 def _plot_lines(spec, ok, key, metrics, path):
-    fig, axs = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6), squeeze=False)
+    fig, axs = _figure(len(metrics), 4.2, 3.6)
     for ax, m in zip(axs[0], metrics):
         for label, sub in groups(spec, ok):
             s = sub.groupby(key)[m].median().sort_index()
@@ -101,16 +116,14 @@ def _plot_lines(spec, ok, key, metrics, path):
         ax.set_xlabel(key)
         ax.set_ylabel(_metric_label(m))
         ax.grid(alpha=0.3)
-    axs[0][0].legend(fontsize=7)
-    fig.suptitle(f"{spec.name}: {spec.kind} of {spec.scenario}", fontsize=9)
-    return save_figure(fig, path)
+    return _finish(fig, axs, f"{spec.name}: {spec.kind} of {spec.scenario}", path)
 
 
 def _plot_heatmaps(spec, ok, axes, m, path):
     by_group = groups(spec, ok)
     nx, ny = ok[axes[1]].nunique(), ok[axes[0]].nunique()
     w, h = max(4.8, 0.62 * nx + 2.2), max(4.0, 0.38 * ny + 1.8)      # room for the cell labels
-    fig, axs = plt.subplots(1, len(by_group), figsize=(w * len(by_group), h), squeeze=False)
+    fig, axs = _figure(len(by_group), w, h)
     vals = ok[m].to_numpy(float)
     norm = LogNorm(np.nanmin(vals), np.nanmax(vals)) if _log_ok(vals) else None
     for ax, (label, sub) in zip(axs[0], by_group):
@@ -131,12 +144,11 @@ def _plot_heatmaps(spec, ok, axes, m, path):
                 ax.text(c, r, text, ha="center", va="center", fontsize=6,
                         color="k" if 0.299 * shade[0] + 0.587 * shade[1] + 0.114 * shade[2] > 0.5 else "w")
         fig.colorbar(im, ax=ax, label=_metric_label(m) + (" (cells: ms)" if m == "stable_step" else ""))
-    fig.suptitle(f"{spec.name}: {_metric_label(m)}", fontsize=9)
-    return save_figure(fig, path)
+    return _finish(fig, axs, f"{spec.name}: {_metric_label(m)}", path, legend=0)
 
 
 def _plot_histograms(spec, ok, metrics, path):
-    fig, axs = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
+    fig, axs = _figure(len(metrics), 4.2, 3.4)
     for ax, m in zip(axs[0], metrics):
         vals = ok[m].to_numpy(float)
         vals = vals[np.isfinite(vals)]
@@ -149,17 +161,12 @@ def _plot_histograms(spec, ok, metrics, path):
             ax.set_xscale("log")
         ax.set_xlabel(_metric_label(m))
         ax.set_ylabel("points")
-    axs[0][0].legend(fontsize=7)
-    fig.suptitle(f"{spec.name}: {spec.samples} random samples", fontsize=9)
-    return save_figure(fig, path)
+    return _finish(fig, axs, f"{spec.name}: {spec.samples} random samples", path)
 
 
 def _plot_scatter(spec, ok, m, path):
     keys = list(spec.random)
-    n = len(keys)
-    cols = min(4, n)
-    rows = math.ceil(n / cols)
-    fig, axs = plt.subplots(rows, cols, figsize=(3.3 * cols, 2.7 * rows), squeeze=False)
+    fig, axs = _figure(len(keys), 3.3, 2.7, cols=min(4, len(keys)))
     for ax, key in zip(axs.flat, keys):
         for label, sub in groups(spec, ok):
             ax.scatter(sub[key].to_numpy(float), sub[m].to_numpy(float), s=6, alpha=0.6, label=label)
@@ -170,17 +177,15 @@ def _plot_scatter(spec, ok, m, path):
             ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel(key, fontsize=7)
         ax.tick_params(labelsize=7)
-    for ax in list(axs.flat)[n:]:
+    for ax in list(axs.flat)[len(keys):]:
         ax.axis("off")
     axs[0][0].set_ylabel(_metric_label(m), fontsize=7)
-    axs[0][0].legend(fontsize=6)
-    fig.suptitle(f"{spec.name}: {_metric_label(m)} against each random key", fontsize=9)
-    return save_figure(fig, path)
+    return _finish(fig, axs, f"{spec.name}: {_metric_label(m)} against each random key", path, legend=6)
 
 
 def _plot_pairs(paired, path):
     w, wo = paired
-    fig, axs = plt.subplots(1, len(COORDS), figsize=(4.2 * len(COORDS), 3.9), squeeze=False)
+    fig, axs = _figure(len(COORDS), 4.2, 3.9)
     for i, (ax, c) in enumerate(zip(axs[0], COORDS)):
         x, y = wo[f"e_max_{c}"].to_numpy(float), w[f"e_max_{c}"].to_numpy(float)
         ax.scatter(x, y, s=8, alpha=0.6)
@@ -196,8 +201,6 @@ def _plot_pairs(paired, path):
         ax.set_xlabel(f"DSC-woAFA max |e_{c[-1]}| (rad)")
         ax.set_ylabel(f"DSC-wAFA max |e_{c[-1]}| (rad)")
         ax.grid(alpha=0.3)
-    axs[0][0].legend(fontsize=7)
-    fig.suptitle("DSC-wAFA against DSC-woAFA, point by point (below the diagonal: wAFA better; "
-                 "below the dotted line: within the paper's bound)", fontsize=8)
-    return save_figure(fig, path)
+    return _finish(fig, axs, "DSC-wAFA against DSC-woAFA, point by point (below the diagonal: wAFA better; "
+                   "below the dotted line: within the paper's bound)", path, fontsize=8)
 

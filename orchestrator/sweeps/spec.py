@@ -1,7 +1,7 @@
 """The sweep spec (docs/sweeps.md) and its rules (orchestrator/sweeps/parse.py reads and checks
-a spec by them): the kinds of run and the settings each takes (KINDS), each top-level setting's
-rule (SETTINGS), the spec, its distributions and its points (`design`); `spec_path` finds a
-shipped study."""
+a spec by them, and docs/sweeps.md shows them, `key_table`): the kinds of run, each top-level
+setting's rule, meaning and kinds (SETTINGS), the design tables, the distributions' rules
+(Distribution.RULES), the spec and its points (`design`); `spec_path` finds a shipped study."""
 from __future__ import annotations
 
 import itertools
@@ -13,36 +13,40 @@ from typing import Callable, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 
-from ..master import ALGORITHMS
+from ..master import ALGORITHMS, whole_steps
 from ..runs import FMU_KINDS
 from ..errors import SweepSpecError
 
-__all__ = ["SweepSpecError", "KindRule", "KINDS", "SETTINGS", "Distribution", "SweepSpec", "Point", "design", "spec_path",
-           "STUDIES_DIR", "APPROXIMATOR_KEY"]
+__all__ = ["SweepSpecError", "Setting", "KINDS", "SETTINGS", "key_table", "Distribution", "SweepSpec", "Point",
+           "design", "spec_path", "STUDIES_DIR", "APPROXIMATOR_KEY"]
 
 STUDIES_DIR = Path(__file__).resolve().parent.parent / "studies"
 APPROXIMATOR_KEY = "slow_controller.use_approximator"
 DEFAULT_OUTPUT_INTERVAL = 1e-3      # s, the monolithic kind's output sampling (the 2nd modes' peaks)
 
 
-@dataclass(frozen=True)
-class KindRule:
-    """A kind of run: the top-level settings it takes (SETTINGS; the others are refused, and
-    `step` / `algorithm` are design keys only where taken) and whether it runs an .ssp file."""
-
-    settings: Tuple[str, ...]
-    ssp: bool = False
-
-
-KINDS = {"cosimulation": KindRule(("stop_time", "window", "step", "algorithm", "fmus"), ssp=True),
-         "monolithic": KindRule(("stop_time", "window", "output_interval")),
-         "stable-step": KindRule(("algorithm",))}
-TABLES = ("set", "points", "grid", "random", "follow")          # the design tables, in the order they are read
-SPECIAL_KEYS = {"step": "communication step", "algorithm": "master algorithm"}       # design keys of the master
+# The kinds of run (SETTINGS: what each takes), the design tables (in the order they are read),
+# each with its line of docs/sweeps.md's key table (`key_table`).
+KINDS = {"cosimulation": "through the FMUs (orchestrator/master.py)",
+         "monolithic": "the continuous-time reference loop of the same models (orchestrator/monolithic.py)",
+         "stable-step": "the largest stable communication step of the linearized sampled loop "
+                        "(orchestrator/stability.py)"}
+DEFAULT_KIND, SSP_KINDS = "cosimulation", ("cosimulation",)       # SSP_KINDS: the kinds that run an .ssp file
+TABLES = {"set": "overrides applied to every point",
+          "points": "an explicit list of points, each a table of the same keys",
+          "grid": "key = list of values; the full factorial design",
+          "random": "`samples`, `seed` and key = distribution: a Monte Carlo design",
+          "follow": "key = the name of a design key: this parameter takes that key's value at every point"}
 
 
 def is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def one_of(where: str, key: str, v, options) -> None:
+    """The one check of a word setting (kind, algorithm, fmus)."""
+    if not isinstance(v, str) or v not in options:
+        raise SweepSpecError(f"{where}: {key} = {v!r}: must be one of {', '.join(options)}")
 
 
 @dataclass
@@ -61,6 +65,11 @@ class SettingsContext:
             raise SweepSpecError(f"{self.where}: {key} = {v!r}: must be a number > 0")
         return None if v is None else float(v)
 
+    def word(self, key: str, options, default: str) -> str:
+        v = self.raw.get(key, default)
+        one_of(self.where, key, v, options)
+        return v
+
 
 def _window(c: SettingsContext):
     w, stop = c.raw.get("window"), c.values["stop_time"]
@@ -78,33 +87,74 @@ def _output_interval(c: SettingsContext):
     return interval
 
 
-def _algorithm(c: SettingsContext):
-    algorithm = c.raw.get("algorithm", "gauss-seidel")
-    if algorithm not in ALGORITHMS:
-        raise SweepSpecError(f"{c.where}: algorithm = {algorithm!r}: must be one of {', '.join(ALGORITHMS)}")
-    return algorithm
-
-
 def _fmus(c: SettingsContext):
     """Which FMUs a shipped scenario runs on: its SSP in build/ssp or in build/ssp/native."""
-    fmus = c.raw.get("fmus", "pythonfmu")
-    if fmus not in FMU_KINDS:
-        raise SweepSpecError(f"{c.where}: fmus = {fmus!r}: must be one of {', '.join(FMU_KINDS)}")
+    fmus = c.word("fmus", FMU_KINDS, "pythonfmu")
     if fmus != "pythonfmu" and str(c.raw.get("scenario", "")).endswith(".ssp"):
         raise SweepSpecError(f"{c.where}: fmus = {fmus!r}: an .ssp scenario carries its own FMUs")
     return fmus
 
 
-# name -> its value from the spec or its default, in this order (a rule reads the earlier values)
-SETTINGS: Dict[str, Callable[[SettingsContext], object]] = {
-    "stop_time": lambda c: c.number("stop_time") or c.default_stop,
-    "window": _window,
-    "step": lambda c: c.number("step") or c.default_step,
-    "output_interval": _output_interval,
-    "algorithm": _algorithm,
-    "fmus": _fmus,
+def _step_problem(v, stop: Optional[float]) -> Optional[str]:
+    if not (is_number(v) and v > 0):
+        return "must be a step > 0 in s"
+    if stop is not None and whole_steps(stop, v) is None:
+        return f"does not divide stop_time {stop:g} ({stop / v:.6g} steps)"
+    return None
+
+
+@dataclass(frozen=True)
+class Setting:
+    """A top-level setting: the kinds that take it (the others refuse it), its rule (its value
+    from the spec or its default; a rule reads the settings before it), its meaning (the key
+    table), and, for the master's two design keys, what it is and the check of a design value
+    (`problem(value, stop_time)`: the problem, or None)."""
+
+    kinds: Tuple[str, ...]
+    read: Callable[[SettingsContext], object]
+    doc: str
+    design: str = ""
+    problem: Optional[Callable[[object, Optional[float]], Optional[str]]] = None
+
+
+def _words(options) -> str:
+    """'`a` (default), `b` or `c`'."""
+    words = [f"`{options[0]}` (default)", *(f"`{o}`" for o in options[1:])]
+    return ", ".join(words[:-1]) + " or " + words[-1]
+
+
+# name -> its rule, in the order they are read
+SETTINGS: Dict[str, Setting] = {
+    "stop_time": Setting(("cosimulation", "monolithic"), lambda c: c.number("stop_time") or c.default_stop,
+                         "s, default the scenario's (an `.ssp`: its DefaultExperiment)"),
+    "window": Setting(("cosimulation", "monolithic"), _window,
+                      "`[t0, t1]`, the window of the error metrics; default `[stop_time - 2, stop_time]` (the "
+                      "paper's [18, 20] s)"),
+    "step": Setting(("cosimulation",), lambda c: c.number("step") or c.default_step,
+                    "communication step, s; default the scenario's (50 us paper, 1 ms practical; 1 ms for an "
+                    "`.ssp`); must divide `stop_time`", "communication step", _step_problem),
+    "output_interval": Setting(("monolithic",), _output_interval,
+                               "output sampling, s (default 1 ms: it resolves the second modes' peaks)"),
+    "algorithm": Setting(("cosimulation", "stable-step"), lambda c: c.word("algorithm", ALGORITHMS, "gauss-seidel"),
+                         _words(ALGORITHMS), "master algorithm",
+                         lambda v, stop: None if v in ALGORITHMS else f"must be one of {', '.join(ALGORITHMS)}"),
+    "fmus": Setting(("cosimulation",), _fmus,
+                    f"{_words(FMU_KINDS)}: the FMUs of a shipped scenario: ours (build/ssp), the native C FMUs, "
+                    f"FMI 2.0 or 3.0 (build/ssp/native, build/ssp/fmi3; docs/hosts.md)"),
 }
+SPECIAL_KEYS = {k: s.design for k, s in SETTINGS.items() if s.design}     # design keys of the master
 TOP_KEYS = ("description", "scenario", "kind", *SETTINGS, *TABLES)
+
+
+def key_table(scenario_names) -> str:
+    """docs/sweeps.md's table of the spec's keys (`scenario_names`: the shipped scenarios)."""
+    rows = [("scenario", "all (an `.ssp` file: co-simulation only)",
+             ", ".join(f"`{n}`" for n in scenario_names) + " or a path to an `.ssp`"),
+            ("kind", "", ", ".join(f"`{k}`{' (default)' * (k == DEFAULT_KIND)} {text}" for k, text in KINDS.items())),
+            *((k, ", ".join(s.kinds), s.doc) for k, s in SETTINGS.items()),
+            *((f"[[{t}]]" if t == "points" else f"[{t}]", "all", text) for t, text in TABLES.items())]
+    return "\n".join(["| key | kinds | meaning |", "|---|---|---|", *(f"| `{k}` | {kinds} | {text} |"
+                                                                     for k, kinds, text in rows)]) + "\n"
 
 
 @dataclass(frozen=True)
@@ -115,15 +165,19 @@ class Distribution:
     name: str
     args: tuple
 
-    NAMES = ("uniform", "loguniform", "normal", "choice")
+    # name -> (the check of its two numbers, the message when they fail it, the draw of n values)
+    RULES = {"uniform": (lambda a, b: a < b, "uniform [a, b] needs a < b", lambda rng, a, b, n: rng.uniform(a, b, n)),
+             "loguniform": (lambda a, b: 0 < a < b, "loguniform [a, b] needs 0 < a < b",
+                            lambda rng, a, b, n: np.exp(rng.uniform(math.log(a), math.log(b), n))),
+             "normal": (lambda a, b: b > 0, "normal [mu, sigma] needs sigma > 0",
+                        lambda rng, a, b, n: rng.normal(a, b, n))}
+    NAMES = (*RULES, "choice")
 
     def draw(self, rng: np.random.Generator, n: int) -> list:
         a = self.args
         if self.name == "choice":
             return [a[i] for i in rng.integers(0, len(a), n)]
-        x = {"uniform": lambda: rng.uniform(a[0], a[1], n), "normal": lambda: rng.normal(a[0], a[1], n),
-             "loguniform": lambda: np.exp(rng.uniform(math.log(a[0]), math.log(a[1]), n))}[self.name]()
-        return [float(v) for v in x]
+        return [float(v) for v in self.RULES[self.name][2](rng, a[0], a[1], n)]
 
     def __str__(self):
         return f"{self.name}{list(self.args)}"
@@ -139,11 +193,12 @@ class SweepSpec:
     kind: str
     scenario: str                              # a shipped name, or the .ssp path
     ssp_path: Optional[Path]                   # the .ssp file when the scenario is one
-    stop_time: Optional[float]                 # None for the stable-step kind
-    step: Optional[float]                      # co-simulation only
-    algorithm: Optional[str]                   # co-simulation and stable-step
-    window: Optional[Tuple[float, float]]      # metric window (not for stable-step)
-    output_interval: Optional[float]           # monolithic only
+    # the settings (SETTINGS), None where the kind takes none
+    stop_time: Optional[float] = None          # not for the stable-step kind
+    step: Optional[float] = None               # co-simulation only
+    algorithm: Optional[str] = None            # co-simulation and stable-step
+    window: Optional[Tuple[float, float]] = None   # metric window (not for stable-step)
+    output_interval: Optional[float] = None    # monolithic only
     fixed: Dict[str, object] = field(default_factory=dict)
     points: List[Dict[str, object]] = field(default_factory=list)
     grid: Dict[str, list] = field(default_factory=dict)

@@ -96,15 +96,14 @@ def paper_comparison(table, keys: Sequence[str]) -> Optional[dict]:
     if p is None or not len(p[0]):
         return None
     w, wo = p
-    bw, bwo = PAPER["e_max"]["wAFA"], PAPER["e_max"]["woAFA"]
-    e = lambda t, i: t[f"e_max_{COORDS[i]}"].to_numpy(float)
-    better = [e(w, i) < e(wo, i) for i in range(len(COORDS))]
-    rms_better = [w[f"e_rms_{c}"].to_numpy(float) < wo[f"e_rms_{c}"].to_numpy(float) for c in COORDS]
-    within = np.all([e(w, i) <= bw[i] for i in range(len(COORDS))], axis=0)
-    joints_within = np.all([e(w, i) <= bw[i] for i in (1, 2)], axis=0)
-    stuck = np.all([(e(wo, i) >= bwo[i] / AGREE_FACTOR) & (e(wo, i) <= bwo[i] * AGREE_FACTOR) for i in (1, 2)], axis=0)
-    score = np.max([e(w, i) / bw[i] for i in range(len(COORDS))], axis=0)
-    joint_score = np.max([e(w, i) / bw[i] for i in (1, 2)], axis=0)
+    # the errors (rows q0, q1, q2; a column per pair) and the paper's bounds as columns
+    ew, ewo, rw, rwo = (np.array([t[f"{m}_{c}"].to_numpy(float) for c in COORDS])
+                        for m, t in (("e_max", w), ("e_max", wo), ("e_rms", w), ("e_rms", wo)))
+    bw, bwo = (np.array(PAPER["e_max"][v], float)[:, None] for v in ("wAFA", "woAFA"))
+    better, rms_better = ew < ewo, rw < rwo
+    within, joints_within = (ew <= bw).all(0), (ew[1:] <= bw[1:]).all(0)
+    stuck = ((ewo[1:] >= bwo[1:] / AGREE_FACTOR) & (ewo[1:] <= bwo[1:] * AGREE_FACTOR)).all(0)
+    score, joint_score = (ew / bw).max(0), (ew[1:] / bw[1:]).max(0)
     order = np.argsort(score)
     return {"pairs": len(w), "better": [float(b.mean()) for b in better],
             "better_joints": float((better[1] & better[2]).mean()),
