@@ -624,6 +624,9 @@ def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, 
         s.close()
     nat_ssp = ssp_dir.parent / "ssp_native"
     scenarios.build_ssps(native_dir, nat_ssp)
+    # the same SSDs on the trivial native FMUs: libcosim's own floor (what no FMU can go below)
+    triv_ssp = ssp_dir.parent / "ssp_trivial_native"
+    scenarios.build_ssps(Path(trivial["Reference"]).parent, triv_ssp)
     print("  scenarios, us per step (min of repeats; our master: Gauss-Seidel at the default step, minimal "
           "recording; libcosim: Jacobi, no observer):")
     for name in ("paper_wAFA", "practical_wAFA"):
@@ -631,7 +634,8 @@ def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, 
         n = int(round(T / h))
         # interleaved within each repeat (the machine is shared: a disturbance then hits all alike)
         # (no bare loop on the real FMUs: it exchanges nothing, so the plant would run open loop)
-        best = {k: float("inf") for k in ("py_floor", "triv_bare", "triv_master", "nat_master", "libcosim")}
+        best = {k: float("inf") for k in ("py_floor", "triv_bare", "triv_master", "nat_master", "libcosim",
+                                          "libcosim_floor")}
         setup = float("inf")
         # libcosim is Jacobi: the paper's 50 us is beyond its Jacobi limit (17 us,
         # orchestrator/stability.py), so at 10 us (one RK4 substep either way: h_max 56 us)
@@ -640,14 +644,17 @@ def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, 
             lc = libcosim_per_step(nat_ssp / f"{name}.ssp", h_lc, n_lc, 1)
             if lc is not None:
                 best["libcosim"] = min(best["libcosim"], lc)
+                best["libcosim_floor"] = min(best["libcosim_floor"],
+                                             libcosim_per_step(triv_ssp / f"{name}.ssp", h_lc, n_lc, 1) or math.inf)
             best["py_floor"] = min(best["py_floor"], _bare_per_step(_spec_for(name, ssp_dir, twins["bare"]), h, T, 1))
             best["triv_bare"] = min(best["triv_bare"], _bare_per_step(_spec_for(name, ssp_dir, trivial), h, T, 1))
             best["triv_master"] = min(best["triv_master"], _master_per_step(_spec_for(name, ssp_dir, trivial), h, T, 1)[0])
             per_step, set_up = _master_per_step(_spec_for(name, ssp_dir, nat), h, T, 1)
             if per_step < best["nat_master"]:
                 best["nat_master"], setup = per_step, set_up
-        py_floor, triv_bare, triv_master, nat_master, lc = (best[k] for k in best)
+        py_floor, triv_bare, triv_master, nat_master, lc, lc_floor = (best[k] for k in best)
         lc = None if math.isinf(lc) else lc
+        lc_floor = None if math.isinf(lc_floor) else lc_floor
         ours_master, _ = _master_per_step(_spec_for(name, ssp_dir), h, T, 1)
         lc_py = libcosim_per_step(ssp_dir / f"{name}.ssp", h_lc, max(1, n_lc // 10), 1) \
             if not name.startswith("paper") else None
@@ -666,6 +673,10 @@ def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, 
             print(f"    native FMUs in libcosim (Jacobi, {h_lc * 1e6:g} us, {n_lc} steps) {lc * 1e6:7.1f} = "
                   f"{lc / py_floor:.2f} x the pythonfmu floor" +
                   (f"  ({verdict(lc / py_floor, 'native_paper_libcosim_over_pythonfmu_floor')})" if name.startswith("paper") else ""))
+        if lc_floor is not None:
+            print(f"    libcosim's own floor (the five trivial native FMUs, same SSD and step) {lc_floor * 1e6:7.1f} = "
+                  f"{lc_floor / py_floor:.2f} x the pythonfmu floor; the models' share in libcosim "
+                  f"{((lc or lc_floor) - lc_floor) * 1e6:.1f}")
         print(f"    where our master's time goes per step: the raw ctypes calls {triv_bare * 1e6:.1f} (trivial FMUs, "
               f"bare loop), the master's Python {(triv_master - triv_bare) * 1e6:.1f} (trivial FMUs, master - bare "
               f"loop), the five models' own work {(nat_master - triv_master) * 1e6:.1f} (native - trivial, in our master)")
@@ -677,6 +688,7 @@ def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, 
                          native_master_over_pythonfmu_floor=nat_master / py_floor,
                          libcosim_step=h_lc, native_libcosim_us=lc * 1e6 if lc is not None else None,
                          native_libcosim_over_pythonfmu_floor=lc / py_floor if lc is not None else None,
+                         trivial_native_libcosim_us=lc_floor * 1e6 if lc_floor is not None else None,
                          native_wall20_s=wall20, extrapolated=bool(ext))
     if monolithic_wall20 is None:
         from orchestrator.monolithic import MonolithicConfig, simulate
