@@ -65,11 +65,20 @@ REFERENCE_DURATION = 5.0          # s, duration of the quintic profile when that
 FAST_SAMPLE_PERIOD = 1e-3         # s, sample period of the discrete LQR design
 
 # --- robust anti-dead-zone term (NOT IN THE PAPER; controllers/dsc.py, off by default) ---------
-# tau_c,j -= k_r tanh(s2_j / eps) on the joints. The dead zone is m v + d(v) with
+# tau_c,j -= k_r tanh(sigma_j / eps), sigma = c1 s1 - lambda_r v2d' / c1, on the joints. The dead zone is m v + d(v) with
 # |d(v)| <= m max(b_r, -b_l) (Wang et al. 2004); k_r must exceed that bound for the term to push
 # a joint through the dead band. Default: 10 % above the bound of the widths and slopes above,
 # so the default follows the dead zone chosen here (docs/chosen_values.md).
 ROBUST_MARGIN = 1.1
-ROBUST_GAIN = ROBUST_MARGIN * max(max(m * -b for m, b in zip(DEAD_ZONE_M_L, DEAD_ZONE_B_L)),
-                                  max(m * b for m, b in zip(DEAD_ZONE_M_R, DEAD_ZONE_B_R)))   # N m
+ROBUST_BOUND = max(max(m * -b for m, b in zip(DEAD_ZONE_M_L, DEAD_ZONE_B_L)),
+                   max(m * b for m, b in zip(DEAD_ZONE_M_R, DEAD_ZONE_B_R)))    # N m, |d(v)| <= this
+ROBUST_GAIN = ROBUST_MARGIN * ROBUST_BOUND                                        # N m
 ROBUST_WIDTH = 2e-3               # rad/s, boundary layer eps of the tanh
+ROBUST_RATE_WEIGHT = 1.0          # weight of the filtered rate in the surface c1 s1 - lambda_r v2d' / c1
+# The term's slope at sigma = 0 is, above 1/eta2, a stiffness K = (k_r / eps) (c1 + lambda_r / eta2) on
+# each joint, which a torque held over the step h integrates stably while K h^2 / J_eff stays near or
+# below 1 (J_eff: the joint's inertia at high frequency). The defaults give 1.2 on the paper plant
+# at 50 us (J_eff ~ 6e-4 kg m^2). The practical plant at 1 ms (J_eff ~ 0.044 kg m^2) needs a
+# softer K (0.76 with these) and a higher bound (2 x the remainder bound) to stay as accurate:
+# docs/chosen_values.md.
+ROBUST_PRACTICAL = {"robust_gain": 2 * ROBUST_BOUND, "robust_width": 6e-3, "robust_rate_weight": 0.1}

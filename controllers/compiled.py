@@ -76,7 +76,8 @@ class _SrSlow(ctypes.Structure):
                 ("c1", ctypes.c_double), ("c2", ctypes.c_double), ("eta2", ctypes.c_double),
                 ("beta1", ctypes.c_double), ("lambda1", ctypes.c_double), ("lambda2", ctypes.c_double),
                 ("beta2", _dp), ("use_approximator", ctypes.c_int), ("work", _dp),
-                ("robust_term", ctypes.c_int), ("robust_gain", ctypes.c_double), ("robust_width", ctypes.c_double)]
+                ("robust_term", ctypes.c_int), ("robust_gain", ctypes.c_double), ("robust_width", ctypes.c_double),
+                ("robust_rate_weight", ctypes.c_double)]
 
 
 class CompiledSlowController(_Struct):
@@ -92,7 +93,8 @@ class CompiledSlowController(_Struct):
                    gamma=basis.gamma, dim=basis.dim, centres=basis.centres, inv2w2=basis._inv2w2,
                    c1=p.c1, c2=p.c2, eta2=p.eta2, beta1=p.beta1, lambda1=p.lambda1, lambda2=p.lambda2,
                    beta2=np.array(p.beta2, float), use_approximator=int(p.use_approximator), work=work,
-                   robust_term=int(p.robust_term), robust_gain=p.robust_gain, robust_width=p.robust_width)
+                   robust_term=int(p.robust_term), robust_gain=p.robust_gain, robust_width=p.robust_width,
+                   robust_rate_weight=p.robust_rate_weight)
         self._output = _function(lib, "sr_slow_output", *(ctypes.c_void_p,) * 4)
         self._update = _function(lib, "sr_slow_update", *(ctypes.c_void_p,) * 5)
         self._step = _function(lib, "sr_slow_step", *(ctypes.c_void_p,) * 5)

@@ -17,14 +17,21 @@ and their states stay zero.
 NOT IN THE PAPER (ours, off by default: `robust_term=False` gives Eq. 34 exactly): a robust
 anti-dead-zone term on the joint channels,
 
-    tau_c,j -= k_r tanh(s2_j / eps),   j = 1..n (the base channel has no dead zone),
+    tau_c,j -= k_r tanh(sigma_j / eps),   sigma = c1 s1 - lambda_r v2d' / c1,   j = 1..n
 
-after the robust adaptive dead-zone literature (Wang, Su, Hong & Hong 2004, Automatica 40:
-the dead zone D(v) = m v + d(v) as its linear part plus a remainder |d| <= m max(b_r, -b_l)),
-with the smooth tanh in place of sign(s2) (Polycarpou & Ioannou 1996: 0 <= |s| - s tanh(s/eps)
-<= 0.2785 eps). k_r = robust_gain bounds the remainder, eps = robust_width is the boundary
-layer. The term has no state; docs/fidelity.md "A robust anti-dead-zone term" gives the
-reasoning and results, docs/chosen_values.md the defaults.
+(the base channel has no dead zone), after the robust adaptive dead-zone literature (Wang, Su,
+Hong & Hong 2004, Automatica 40: the dead zone D(v) = m v + d(v) as its linear part plus a
+remainder |d| <= m max(b_r, -b_l)), with the smooth tanh in place of sign (Polycarpou & Ioannou
+1996: 0 <= |s| - s tanh(s/eps) <= 0.2785 eps). k_r = robust_gain bounds the remainder, eps =
+robust_width is the boundary layer. The surface sigma is s2 as the sampled loop resolves it:
+v2d' = (v2~ - v2d) / eta2 is the DSC filter's rate (Eq. 26), -c1 (q' - q_d') + q_d'' below
+1/eta2, so sigma ~ c1 s1 + lambda_r (q' - q_d') there (lambda_r = robust_rate_weight; 1 gives
+s2 with a settled filter), while above 1/eta2 sigma ~ (c1 + lambda_r / eta2) s1 has no velocity
+in it: the term's slope is a stiffness K, which a held torque integrates stably up to
+h ~ sqrt(J_eff / K) (J_eff: the joint's inertia at high frequency), where the same slope on s2,
+a velocity gain k_r / eps, allows only h ~ 2 J_eff eps / k_r (< 1 us on the paper's plant). The
+term has no state; docs/fidelity.md "A robust anti-dead-zone term" gives the reasoning and
+results, docs/chosen_values.md the defaults.
 """
 from __future__ import annotations
 
@@ -91,11 +98,12 @@ class SlowControllerParameters:
     robust_term: bool = False             # ours, not the paper's (module docstring)
     robust_gain: float = cv.ROBUST_GAIN
     robust_width: float = cv.ROBUST_WIDTH
+    robust_rate_weight: float = cv.ROBUST_RATE_WEIGHT
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)
         for name in ("c1", "c2", "eta2", "beta1", "lambda1", "lambda2", "nominal_mass_factor",
-                     "nominal_inertia_factor", "robust_gain", "robust_width"):
+                     "nominal_inertia_factor", "robust_gain", "robust_width", "robust_rate_weight"):
             set_(name, positive(name, getattr(self, name)))
         nr = self.n_rules
         if isinstance(nr, bool) or not isinstance(nr, (int, np.integer)) or nr < 1:
@@ -192,13 +200,16 @@ def slow_table(modes) -> ParameterTable:
             FmuParameter("nominal_inertia_factor", "nominal_inertia_factor", None, "1",
                          "Nominal/true ratio of J0 in M_ss_hat", d.nominal_inertia_factor),
             FmuParameter("robust_term", "robust_term", None, "1",
-                         "NOT IN THE PAPER: robust anti-dead-zone term -robust_gain tanh(s2_j / robust_width) added to "
+                         "NOT IN THE PAPER: robust anti-dead-zone term -robust_gain tanh(sigma_j / robust_width) added to "
                          "tau_c of each joint (off: Eq. 34 exactly)", False, kind="boolean"),
             FmuParameter("robust_gain", "robust_gain", None, "N.m",
                          "Bound k_r of the robust term (above the dead-zone remainder bound m max(b_r, -b_l))",
                          d.robust_gain),
             FmuParameter("robust_width", "robust_width", None, "rad/s",
-                         "Boundary-layer width eps of the tanh in the robust term", d.robust_width)]
+                         "Boundary-layer width eps of the tanh in the robust term", d.robust_width),
+            FmuParameter("robust_rate_weight", "robust_rate_weight", None, "1",
+                         "Weight lambda_r of the filtered rate in the surface sigma = c1 s1 - lambda_r dv2d/c1 "
+                         "of the robust term (dv2d: the DSC filter rate of Eq. 26)", d.robust_rate_weight)]
     plant_rows = [e for e in plant_table(modes, prefix="plant.", of=" of the controlled plant (nominal model)",
                                          damping=False)
                   if e.field.split(".", 1)[1] in RIGID_PLANT_FIELDS]
@@ -275,7 +286,8 @@ class SlowController:
             O = self.basis(self.fuzzy_input(q, dq, qd, dqd))
             tau -= O @ state[self._sl_W].reshape(self.n_rules, self.n_q) + state[self._sl_mu]
         if p.robust_term:                              # ours, not the paper's (module docstring)
-            tau[1:] -= p.robust_gain * np.tanh(s2[1:] / p.robust_width)
+            sigma = p.c1 * s1[1:] - p.robust_rate_weight * dv2d[1:] / p.c1
+            tau[1:] -= p.robust_gain * np.tanh(sigma / p.robust_width)
         return tau
 
     # -------------------------------------------------------------- Eqs. 26, 35, 36

@@ -35,9 +35,10 @@ typedef struct {
     int use_approximator;
     double *work;            /* sr_slow_work_size(n1, P, gamma) doubles */
     /* NOT IN THE PAPER (controllers/dsc.py, off by default): tau_c,j -= robust_gain
-     * tanh(s2_j / robust_width) on the joints j = 1..n1-1 */
+     * tanh(sigma_j / robust_width), sigma = c1 s1 - robust_rate_weight v2d' / c1, on the joints
+     * j = 1..n1-1 */
     int robust_term;
-    double robust_gain, robust_width;
+    double robust_gain, robust_width, robust_rate_weight;
 } sr_slow;
 
 SR_EXPORT int sr_slow_work_size(int n1, int P, int gamma)
@@ -142,7 +143,8 @@ SR_EXPORT int sr_slow_output(const sr_slow *C, const double *state, const double
     }
     if (C->robust_term)                   /* ours, not the paper's (controllers/dsc.py) */
         for (i = 1; i < n1; i++)
-            tau[i] -= C->robust_gain * tanh((dq[i] - v2d[i]) / C->robust_width);
+            tau[i] -= C->robust_gain * tanh((C->c1 * (q[i] - qd[i]) - C->robust_rate_weight * dv2d[i] / C->c1)
+                                            / C->robust_width);
     return 0;
 }
 

@@ -18,6 +18,7 @@ from typing import Dict, List, Optional, Sequence
 from fmpy import read_model_description
 
 from fmus.registry import INSTANCES as COMPONENTS
+from controllers import chosen_values as _cv
 from plant import table1
 
 from .overrides import with_plant_copies
@@ -76,7 +77,8 @@ for _family in ("paper", "practical"):
         f"{_family}_wAFA_robust",
         _base.description.replace("DSC-wAFA", "DSC-wAFA plus a robust anti-dead-zone term (not in the paper)"),
         _base.step,
-        {**_base.parameters, "slow_controller": {**_base.parameters["slow_controller"], "robust_term": True}})
+        {**_base.parameters, "slow_controller": {**_base.parameters["slow_controller"], "robust_term": True,
+                                                 **(_cv.ROBUST_PRACTICAL if _family == "practical" else {})}})
 
 
 def connections_by_name(model_descriptions: Dict[str, object]) -> List[Connection]:

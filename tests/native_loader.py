@@ -443,7 +443,8 @@ class SlowParams(ctypes.Structure):
                [("n_rules", ctypes.c_int), ("use_approximator", ctypes.c_int)] + \
                [(k, ctypes.c_double) for k in ("fuzzy_centre_min", "fuzzy_centre_max", "fuzzy_width",
                                                "nominal_mass_factor", "nominal_inertia_factor")] + \
-               [("robust_term", ctypes.c_int), ("robust_gain", ctypes.c_double), ("robust_width", ctypes.c_double)]
+               [("robust_term", ctypes.c_int), ("robust_gain", ctypes.c_double), ("robust_width", ctypes.c_double),
+                ("robust_rate_weight", ctypes.c_double)]
 
 
 class FastParams(ctypes.Structure):

@@ -1,5 +1,6 @@
 """The robust anti-dead-zone term of the SlowController (controllers/dsc.py; ours, NOT the
-paper's): tau_c,j -= robust_gain tanh(s2_j / robust_width) on the joints, off by default.
+paper's): tau_c,j -= robust_gain tanh(sigma_j / robust_width), sigma = c1 s1 - robust_rate_weight
+v2d' / c1, on the joints, off by default.
 
 Off, the controller is the paper's Eq. 34 exactly (bitwise: the committed reference data of the
 paper scenarios, tests/test_reference_data.py, do not change). On:
@@ -7,12 +8,14 @@ paper scenarios, tests/test_reference_data.py, do not change). On:
   more, the same tanh), and the base channel, which has no dead zone, is bitwise unchanged;
 - the compiled kernel (controllers/kernel.c) against numpy: 1e-12 relative, as
   tests/test_kernels.py holds every kernel (libm's tanh and numpy's differ by at most an ulp;
-  the inputs put s2 inside the boundary layer, where the slope k_r/eps is largest);
+  the inputs put sigma inside the boundary layer, where the slope k_r/eps is largest);
 - the pythonfmu FMU on both kernel paths against the pure controller: 1e-12 (as
   tests/test_controller_fmus.py);
 - the monolithic practical_wAFA_robust loop (slow): joints over [18, 20] s within 5e-4 rad
   (issue 21's goal) and the base no worse than practical_wAFA's (5.0e-3 rad measured; the bound
-  allows 10 %).
+  allows 10 %);
+- the sampled loop (orchestrator/stability.py): both robust scenarios stable at their shipped
+  step with the master's Gauss-Seidel, the limits docs/stability.md gives.
 """
 import math
 
@@ -28,18 +31,27 @@ from plant import table1
 from plant.fmu_parameters import ParameterError
 
 from .fmu_runner import open_fmu
+from .test_native_controller_fmus import built  # noqa: F401  (its fixture: the pythonfmu and native SlowController)
 
 ON = SlowControllerParameters(robust_term=True)
 
 
+def _sigma(p, state, q, qd, dqd):
+    """The term's surface, written out: c1 s1 - lambda_r v2d' / c1, v2d' = (v2~ - v2d) / eta2."""
+    s1 = q - qd
+    return p.c1 * s1 - p.robust_rate_weight * ((dqd - p.c1 * s1) - state[:3]) / p.eta2 / p.c1
+
+
 def _inputs(rng, ctrl, n=200):
-    """States and inputs with s2 = dq - v2d within a few boundary-layer widths."""
-    eps = ctrl.params.robust_width
+    """States and inputs with sigma within a few boundary-layer widths (both of its parts)."""
+    p = ctrl.params
+    eps = p.robust_width
     for _ in range(n):
         state = rng.normal(size=ctrl.n_state)
-        q, qd = np.array(table1.Q_DESIRED) + 0.1 * rng.normal(size=3), np.array(table1.Q_DESIRED)
-        dqd = 0.1 * rng.normal(size=3)
-        dq = state[:3] + 3 * eps * rng.normal(size=3)
+        qd, dqd = np.array(table1.Q_DESIRED), 0.1 * rng.normal(size=3)
+        q = qd + 2 * eps / p.c1 * rng.normal(size=3)
+        state[:3] = (dqd - p.c1 * (q - qd)) + 2 * eps * p.c1 * p.eta2 / p.robust_rate_weight * rng.normal(size=3)
+        dq = state[:3] + rng.normal(size=3)
         yield state, q, dq, qd, dqd
 
 
@@ -48,6 +60,9 @@ def test_off_by_default_and_labelled_as_ours():
     rows = {e.name: e for e in slow_table(table1.MODES)}
     assert rows["robust_term"].start is False and "NOT IN THE PAPER" in rows["robust_term"].description
     assert rows["robust_gain"].start == cv.ROBUST_GAIN and rows["robust_width"].start == cv.ROBUST_WIDTH
+    assert rows["robust_rate_weight"].start == cv.ROBUST_RATE_WEIGHT
+    practical = scenarios.SCENARIOS["practical_wAFA_robust"].parameters["slow_controller"]
+    assert {k: practical[k] for k in cv.ROBUST_PRACTICAL} == cv.ROBUST_PRACTICAL
     on = {n for n, sc in scenarios.SCENARIOS.items() if sc.parameters.get("slow_controller", {}).get("robust_term")}
     assert on == {"paper_wAFA_robust", "practical_wAFA_robust"}
     for name in on:
@@ -66,13 +81,19 @@ def test_default_gain_bounds_the_dead_zones_remainder():
 def test_term_is_minus_gain_tanh_on_the_joints_only():
     off, on = SlowController(SlowControllerParameters()), SlowController(ON)
     k, eps = ON.robust_gain, ON.robust_width
+    inside = 0
     for state, q, dq, qd, dqd in _inputs(np.random.default_rng(1), on):
         a, b = off.output(state, q, dq, qd, dqd), on.output(state, q, dq, qd, dqd)
-        s2 = dq - state[:3]
+        sigma = _sigma(ON, state, q, qd, dqd)
+        inside += int(np.sum(np.abs(sigma[1:]) < eps))
         assert a[0] == b[0]                                       # the base: no dead zone, no term
-        np.testing.assert_allclose(b[1:] - a[1:], -k * np.tanh(s2[1:] / eps), rtol=0, atol=1e-12 * np.abs(a).max())
+        np.testing.assert_allclose(b[1:] - a[1:], -k * np.tanh(sigma[1:] / eps), rtol=0, atol=1e-12 * np.abs(a).max())
+        # no velocity in sigma: the term does not change with q' (the sampled loop's reason)
+        np.testing.assert_allclose(on.output(state, q, dq + 1.0, qd, dqd)[1:] - off.output(state, q, dq + 1.0, qd, dqd)[1:],
+                                   b[1:] - a[1:], rtol=0, atol=1e-12 * np.abs(a).max())
         # the state's evolution does not depend on the term (it has no state)
         assert np.array_equal(off.update(state, q, dq, qd, dqd, 1e-3), on.update(state, q, dq, qd, dqd, 1e-3))
+    assert inside > 50                                            # the inputs do probe the layer
 
 
 CTRL_LIB, CTRL_WHY = cc.library()
@@ -82,7 +103,7 @@ CTRL_LIB, CTRL_WHY = cc.library()
 @pytest.mark.parametrize("use_approximator", [True, False])
 def test_kernel_matches_numpy_in_the_boundary_layer(use_approximator):
     ctrl = SlowController(SlowControllerParameters(use_approximator=use_approximator, robust_term=True,
-                                                   robust_gain=7.0, robust_width=0.01))
+                                                   robust_gain=7.0, robust_width=0.01, robust_rate_weight=0.4))
     kernel = cc.CompiledSlowController(ctrl, CTRL_LIB)
     worst, out = 0.0, np.empty(3)
     for state, q, dq, qd, dqd in _inputs(np.random.default_rng(2), ctrl):
@@ -97,6 +118,8 @@ def test_kernel_matches_numpy_in_the_boundary_layer(use_approximator):
     ("robust_gain", -5.5, "robust_gain=-5.5: must be finite and > 0"),
     ("robust_width", 0.0, "robust_width=0.0: must be finite and > 0"),
     ("robust_width", math.inf, "robust_width=inf: must be finite and > 0"),
+    ("robust_rate_weight", 0.0, "robust_rate_weight=0.0: must be finite and > 0"),
+    ("robust_rate_weight", math.nan, "robust_rate_weight=nan: must be finite and > 0"),
 ])
 def test_invalid_parameters_are_refused_with_their_name(field, value, message):
     with pytest.raises(ParameterError) as info:
@@ -108,12 +131,12 @@ def test_invalid_parameters_are_refused_with_their_name(field, value, message):
 def test_fmu_matches_the_pure_controller(fmu_dir, compiled):
     """The pythonfmu SlowController with robust_term on, inputs held over each step (as
     tests/test_controller_fmus.py): its outputs equal the pure controller's to 1e-12."""
-    p = SlowControllerParameters(robust_term=True, robust_gain=6.0, robust_width=0.005)
+    p = SlowControllerParameters(robust_term=True, robust_gain=6.0, robust_width=0.005, robust_rate_weight=0.3)
     ctrl = SlowController(p)
     rng = np.random.default_rng(3)
     names = [f"{x}{i}" for x in ("q", "dq", "qd", "dqd") for i in range(3)]
     with open_fmu(fmu_dir / "SlowController.fmu", parameters={"robust_term": True, "robust_gain": 6.0,
-                                                              "robust_width": 0.005,
+                                                              "robust_width": 0.005, "robust_rate_weight": 0.3,
                                                               "compiled_kernels": compiled}) as (s, vr):
         state, h = None, 1e-3
         for k in range(30):
@@ -172,15 +195,34 @@ def test_report_puts_the_three_variants_side_by_side(tmp_path, monkeypatch):
     assert "side by side" not in text
 
 
-def test_the_term_shrinks_the_largest_stable_step():
-    """orchestrator/stability.py (the dead zone replaced by its slope) on the practical plant:
-    the term's slope k_r / eps = 2750 N m s/rad is a velocity gain beside c2 = 20, and the
-    Gauss-Seidel limit falls from 4.08 ms (docs/stability.md) to ~33 us, below the shipped 1 ms
-    (docs/fidelity.md says so, and why the run at 1 ms still rests in the dead band); the
-    continuous loop stays stable (its poles in the left half-plane)."""
+def test_the_shipped_steps_stay_stable_with_the_term():
+    """orchestrator/stability.py (the dead zone replaced by its slope), Gauss-Seidel as the master
+    runs: the term's slope is a stiffness, not a velocity gain, and the shipped steps stay inside
+    the limits (docs/stability.md: paper 60.9 us > 50 us, as without the term; practical 1.38 ms
+    > 1 ms); just beyond them the loop is unstable (the bracket, 15 % either side). The
+    continuous loops stay stable (poles in the left half-plane). The s2 form of the term (slope
+    k_r / eps = 2750 N m s/rad on q') was stable below 1 us and 33 us only."""
     from orchestrator import stability
-    on = stability.stable_step("practical_wAFA_robust", rtol=0.05)["step"]
-    assert 2e-5 < on < 5e-5, on
     rho = stability.spectral_radius
-    assert rho("practical_wAFA", 1e-3) < 1 < rho("practical_wAFA_robust", 1e-3)
-    assert np.max(np.real(stability.continuous_poles("practical_wAFA_robust"))) < 0
+    for name, limit in (("paper_wAFA_robust", 6.09e-5), ("practical_wAFA_robust", 1.384e-3)):
+        comps = stability.pure_components(name)
+        assert rho(name, scenarios.SCENARIOS[name].step, comps=comps) < 1, name
+        assert rho(name, 0.85 * limit, comps=comps) < 1 < rho(name, 1.15 * limit, comps=comps), name
+        assert np.max(np.real(stability.continuous_poles(name, comps=comps))) < 0, name
+
+
+@pytest.mark.fmu
+def test_native_fmu_matches_the_pythonfmu_one_with_the_term(built):
+    """The native SlowController (fmus/native/models/slow_controller.c, the same kernel.c) against
+    the pythonfmu one on tests/test_native_controller_fmus.py's recorded loop, the term on with a
+    wide layer (eps = 0.5 rad/s keeps sigma inside it on that loop): as close as that file holds
+    the term-off controller (its TOLERANCE), and the term does change the outputs."""
+    from .test_native_controller_fmus import TOLERANCE, run
+    on = {"robust_term": True, "robust_gain": 6.0, "robust_width": 0.5, "robust_rate_weight": 0.3}
+    a, ma = run(built[1], on)
+    b, mb = run(built[0], on)
+    off, _ = run(built[0], {k: v for k, v in on.items() if k != "robust_term"})
+    assert ma == mb == [] and a.shape == b.shape
+    scale = np.ptp(b, axis=0)
+    assert np.max(np.abs(a - b) / scale) <= TOLERANCE
+    assert np.max(np.abs(b[:, 1:] - off[:, 1:])) > 0.1 and np.array_equal(b[:, 0], off[:, 0])

@@ -16,22 +16,22 @@ static int fail(char *msg, size_t size, const char *name, double v, const char *
 SR_EXPORT int sr_slow_check(const sr_slow_params *s, const sr_plant_params *plant, char *msg, size_t size)
 {
     /* the Real parameters in slow_table order, then its positive() fields in __post_init__'s order */
-    const char *const real_names[14] = {"c1", "c2", "eta2", "beta1", "beta2", "lambda1", "lambda2",
+    const char *const real_names[15] = {"c1", "c2", "eta2", "beta1", "beta2", "lambda1", "lambda2",
                                         "fuzzy_centre_min", "fuzzy_centre_max", "fuzzy_width",
                                         "nominal_mass_factor", "nominal_inertia_factor", "robust_gain",
-                                        "robust_width"};
-    const double reals[14] = {s->c1, s->c2, s->eta2, s->beta1, s->beta2, s->lambda1, s->lambda2, s->fuzzy_centre_min,
+                                        "robust_width", "robust_rate_weight"};
+    const double reals[15] = {s->c1, s->c2, s->eta2, s->beta1, s->beta2, s->lambda1, s->lambda2, s->fuzzy_centre_min,
                               s->fuzzy_centre_max, s->fuzzy_width, s->nominal_mass_factor, s->nominal_inertia_factor,
-                              s->robust_gain, s->robust_width};
-    /* c1 c2 eta2 beta1 lambda1 lambda2 factors robust_gain robust_width */
-    static const int positive[10] = {0, 1, 2, 3, 5, 6, 10, 11, 12, 13};
+                              s->robust_gain, s->robust_width, s->robust_rate_weight};
+    /* c1 c2 eta2 beta1 lambda1 lambda2 factors robust_gain robust_width robust_rate_weight */
+    static const int positive[11] = {0, 1, 2, 3, 5, 6, 10, 11, 12, 13, 14};
     int k;
     if (msg && size) msg[0] = '\0';
-    for (k = 0; k < 14; k++)
+    for (k = 0; k < 15; k++)
         if (!isfinite(reals[k])) return fail(msg, size, real_names[k], reals[k], "must be finite");
     if (sr_plant_table_finite(plant, SR_SLOW_PLANT_FIELDS, msg, size)) return 1;
     if (sr_plant_params_check(plant, msg, size)) return 1;
-    for (k = 0; k < 10; k++)
+    for (k = 0; k < 11; k++)
         if (!(reals[positive[k]] > 0))
             return fail(msg, size, real_names[positive[k]], reals[positive[k]], "must be finite and > 0");
     if (s->n_rules < 1) {

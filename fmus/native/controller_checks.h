@@ -19,7 +19,7 @@ typedef struct {               /* the SlowController FMU's parameters (controlle
     int n_rules, use_approximator;
     double fuzzy_centre_min, fuzzy_centre_max, fuzzy_width, nominal_mass_factor, nominal_inertia_factor;
     int robust_term;           /* the robust anti-dead-zone term (not in the paper) */
-    double robust_gain, robust_width;
+    double robust_gain, robust_width, robust_rate_weight;
 } sr_slow_params;
 
 typedef struct {               /* the FastController FMU's parameters (controllers/lqr.py fast_table) */

@@ -13,8 +13,8 @@
  * (state_size). v2d(0) = v2~(0) from the inputs at the first communication point (latched by the
  * first doStep; outputs read before it use the same initial state from the inputs then set, as
  * the pythonfmu FMU's outputs do). compiled_kernels is accepted and has no effect (this FMU is
- * the compiled kernel). robust_term, robust_gain, robust_width: the robust anti-dead-zone term
- * (not in the paper; controllers/dsc.py), in sr_slow_output.
+ * the compiled kernel). robust_term, robust_gain, robust_width, robust_rate_weight: the robust
+ * anti-dead-zone term (not in the paper; controllers/dsc.py), in sr_slow_output.
  */
 #include <math.h>
 #include <stdio.h>
@@ -148,6 +148,7 @@ static int setup(const double *v, void *work, const sr_memory *mem, sr_msg *msg)
     s.fuzzy_width = v[VR_fuzzy_width];
     s.nominal_mass_factor = v[VR_nominal_mass_factor], s.nominal_inertia_factor = v[VR_nominal_inertia_factor];
     s.robust_term = v[VR_robust_term] != 0.0, s.robust_gain = v[VR_robust_gain], s.robust_width = v[VR_robust_width];
+    s.robust_rate_weight = v[VR_robust_rate_weight];
     for (k = 0; k < NL; k++) {
         lengths[k] = v[SR_VRS_l[k + 1]];      /* (SR_VRS_l[0] is l0) */
         rho[k] = v[SR_VRS_rho[k]];
@@ -179,6 +180,7 @@ static int setup(const double *v, void *work, const sr_memory *mem, sr_msg *msg)
     w->C.c1 = s.c1, w->C.c2 = s.c2, w->C.eta2 = s.eta2, w->C.beta1 = s.beta1;
     w->C.lambda1 = s.lambda1, w->C.lambda2 = s.lambda2, w->C.use_approximator = s.use_approximator;
     w->C.robust_term = s.robust_term, w->C.robust_gain = s.robust_gain, w->C.robust_width = s.robust_width;
+    w->C.robust_rate_weight = s.robust_rate_weight;
     for (k = 0; k < NQ; k++) ((double *)w->C.beta2)[k] = s.beta2;
     sr_nominal_plant(&plant, s.nominal_mass_factor, s.nominal_inertia_factor, &nominal, rho_nominal);
     if (rigid_model(&nominal, (double *)w->C.S, (double *)w->C.K0, (double *)w->C.Kc, (double *)w->C.Ks, mem, msg)) {
