@@ -165,7 +165,7 @@ static int setup_pieces(const sr_plant_params *p, const sr_plant *P, const doubl
     free(work);
     free(A); free(B); free(K); free(Xi); free(Q); free(R);
     {   /* the controllers' parameter checks at their defaults (accepted), then a bad R */
-        const sr_slow_params sp = {10.0, 20.0, 0.01, 20.0, 0.01, 0.01, 0.01, 5, 1, -2.0, 2.0, 1.0, 0.9, 1.1, 0, 5.5, 2e-3};
+        const sr_slow_params sp = {10.0, 20.0, 0.01, 20.0, 0.01, 0.01, 0.01, 5, 1, -2.0, 2.0, 1.0, 0.9, 1.1, 0, 5.5, 2e-3, 1.0};
         sr_fast_params fp = {1.0, 1.0, 0, 1e-3, 0.0, NULL};
         fp.q_design = qd;
         failures += sr_slow_check(&sp, p, msg, sizeof msg) != 0;
