@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import signal
 import sys
 import threading
@@ -87,6 +88,19 @@ def cmd_plant(args):
 _PREPARED: list = []     # output folders this command has prepared (earlier results removed)
 
 
+def _finished_runs(folder: Path) -> list:
+    """The runs of this command whose results in `folder` are complete (their JSON says so;
+    prepare_output removed any earlier run's, so these are this command's)."""
+    done = []
+    for p in sorted(Path(folder).glob("*.json")):
+        try:
+            if json.loads(p.read_text()).get("status") == "complete":
+                done.append(p.stem)
+        except (OSError, ValueError, AttributeError):
+            pass
+    return done
+
+
 def _interrupted(exc) -> SystemExit:
     """Ctrl-C: one line on stderr, exit status 130 (128 + SIGINT), as shells report it."""
     if isinstance(exc, Interrupted):
@@ -94,6 +108,9 @@ def _interrupted(exc) -> SystemExit:
     elif _PREPARED:
         text = (f"interrupted (Ctrl-C) outside a run's loop (build, analysis or report); earlier results "
                 f"in {_PREPARED[-1]} were removed first")
+        done = _finished_runs(_PREPARED[-1])
+        if done:        # a Ctrl-C just after a run wrote its results: they are whole, say so
+            text += f"; finished and complete: {', '.join(done)}"
     else:
         text = "interrupted (Ctrl-C) while starting: no output folder touched"
     print(f"error: {text}", file=sys.stderr)

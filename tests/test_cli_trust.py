@@ -404,7 +404,9 @@ def _check_interrupted(rc, err, meta, out):
         assert not (out / "paper_wAFA.csv").exists()           # no CSV without its JSON
     else:
         assert (out / "paper_wAFA.csv").read_text() != "earlier\n"
-        if rc == 130:
+        if rc == 130 and meta["status"] == "complete":     # the Ctrl-C came just after the run wrote them
+            assert meta["error"] is None and last.endswith("; finished and complete: paper_wAFA"), last
+        elif rc == 130:
             assert meta["status"] == "interrupted" and meta["error"].startswith("interrupted (Ctrl-C)")
         else:
             assert meta["status"] == "complete" and meta["error"] is None
@@ -475,3 +477,17 @@ def test_twenty_interrupts_at_random_times(build_dir, tmp_path):
     print("\ndelay s | exit | files | JSON error | last stderr line")
     for delay, rc, files, error, last in table:
         print(f"{delay:7.2f} | {rc:4d} | {files} | {error} | {last}")
+
+
+def test_ctrl_c_just_after_a_run_wrote_its_results_says_they_are_complete(tmp_path, monkeypatch, capsys):
+    """The window a random Ctrl-C can hit (seen once in 20 in CI): after run_scenario wrote the
+    CSV and a JSON saying complete, before the command returned. Exit 130, and the line says the
+    results are whole instead of only that earlier ones were removed."""
+    from orchestrator import cli
+    (tmp_path / "paper_wAFA.json").write_text(json.dumps({"status": "complete", "error": None}))
+    (tmp_path / "paper_woAFA.json").write_text(json.dumps({"status": "interrupted", "error": "interrupted"}))
+    (tmp_path / "metrics.json").write_text("[1, 2]")          # not a run's: no status, ignored
+    monkeypatch.setattr(cli, "_PREPARED", [tmp_path])
+    exc = cli._interrupted(KeyboardInterrupt())
+    assert exc.code == 130
+    assert capsys.readouterr().err.strip().endswith("were removed first; finished and complete: paper_wAFA")
