@@ -32,10 +32,14 @@ def copy_repo(dst: Path) -> Path:
     return dst
 
 
-def run_build(checkout: Path, build_dir: Path, *args) -> str:
+def run_build(checkout: Path, build_dir: Path, *args, windows: bool = True) -> str:
     """`spacerobot build` run in `checkout` (its packages shadow the installed ones); the
-    build's one-line summary."""
+    build's one-line summary. windows=False: no Windows binaries in the native FMUs (the
+    cross-compiled DLLs are half a native build's time; tests/test_windows_binaries.py covers
+    them and their cache key)."""
     env = {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
+    if not windows:
+        env["SPACEROBOT_MINGW_CC"] = "none"
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "--build-dir", str(build_dir), "build", *args],
                           cwd=checkout, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -187,12 +191,12 @@ def test_the_build_key_covers_the_modules_that_make_the_references(first_build):
 def test_cache_reuses_and_rebuilds_on_an_edited_source_or_kernel_and_on_force(first_build):
     checkout, build_dir, _ = first_build
     before = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in built_files(build_dir)}
-    assert run_build(checkout, build_dir) == f"{build_dir}/: 5 FMUs and {N_SSPS} SSPs up to date"
+    assert run_build(checkout, build_dir, windows=False) == f"{build_dir}/: 5 FMUs and {N_SSPS} SSPs up to date"
     assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in built_files(build_dir)} == before
 
     with open(checkout / "controllers" / "dsc.py", "a") as f:           # a source the controllers bundle
         f.write("\nEDITED_FOR_THE_CACHE_TEST = 1\n")
-    line = run_build(checkout, build_dir)
+    line = run_build(checkout, build_dir, windows=False)
     assert re.fullmatch(rf"{re.escape(str(build_dir))}/: 5 FMUs built \(inputs changed: Reference, SlowController, "
                         rf"FastController, DeadZoneActuator\); {N_SSPS} SSPs packed \(\d+\.\d s\)", line), line
     with zipfile.ZipFile(build_dir / "fmus" / "SlowController.fmu") as zf:
@@ -202,13 +206,13 @@ def test_cache_reuses_and_rebuilds_on_an_edited_source_or_kernel_and_on_force(fi
 
     with open(checkout / "controllers" / "kernel.c", "a") as f:          # the controllers' kernel
         f.write("\nint sr_edited_for_the_cache_test(void) { return 1; }\n")
-    line = run_build(checkout, build_dir)
+    line = run_build(checkout, build_dir, windows=False)
     assert "5 FMUs built (inputs changed: Reference, SlowController, FastController, DeadZoneActuator)" in line
     with zipfile.ZipFile(build_dir / "fmus" / "FastController.fmu") as zf:
         lib = [n for n in zf.namelist() if n.startswith("resources/srfmu_fastcontroller/controllers/")
                and n.endswith(".so")]
         assert lib and b"sr_edited_for_the_cache_test" in zf.read(lib[0])
 
-    assert run_build(checkout, build_dir).endswith("up to date")
-    line = run_build(checkout, build_dir, "--force")
+    assert run_build(checkout, build_dir, windows=False).endswith("up to date")
+    line = run_build(checkout, build_dir, "--force", windows=False)
     assert f"5 FMUs built (--force); {N_SSPS} SSPs packed" in line
