@@ -11,6 +11,7 @@ The validation kit's own 1e-9 of range (orchestrator/validation/tolerances.py) f
 from __future__ import annotations
 
 import ctypes
+import shutil
 import struct
 import zipfile
 from xml.etree import ElementTree as ET
@@ -300,3 +301,26 @@ def test_libcosim_does_not_load_fmi3(build):
             % str(build / "ssp" / "fmi3" / "practical_wAFA.ssp"))
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert "ERROR: Unsupported feature: Unsupported FMI version for FMU" in res.stdout, res.stdout[-2000:]
+
+
+@pytest.mark.slow
+def test_fmi3_c_host_clean_under_valgrind(build, tmp_path):
+    """The FMI 3.0 wrapper's C host (tests/c_host_win/host3.c, compiled with gcc) runs every FMI 3.0
+    FMU under valgrind with an empty environment: instantiate, initialize, 20 steps, the state
+    get/set/serialize round trip, terminate, free; no error, no leak of any kind."""
+    import subprocess
+    from tests.test_native_fmus import _unzip
+    from tests.test_windows_binaries import HOSTS, _compile_host, _host_args
+    if shutil.which("valgrind") is None or shutil.which("gcc") is None:
+        pytest.skip("valgrind or gcc not installed")
+    host = _compile_host("gcc", HOSTS["3.0"], tmp_path / "host3", False)
+    valgrind = ["env", "-i", shutil.which("valgrind"), "-q", "--error-exitcode=9", "--leak-check=full",
+                "--errors-for-leak-kinds=definite,indirect,possible"]
+    for model in MODELS:
+        path = build / "fmus" / "fmi3" / f"{model}.fmu"
+        folder = _unzip(path, tmp_path / model)
+        res = subprocess.run(valgrind + [str(host), str(folder), *_host_args(read_fmu(path), 20)],
+                             capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0, (model, res.stderr[-3000:])
+        assert "both replays equal the run bitwise" in res.stderr, (model, res.stderr[-2000:])
+        assert "lost" not in res.stderr and "Invalid" not in res.stderr, (model, res.stderr[-3000:])
