@@ -22,11 +22,11 @@ from fmpy import read_model_description
 
 from fmus import native_build
 from orchestrator import runs, scenarios, validation
-from orchestrator.cli import main
 from orchestrator.fmu import Fmu, read_fmu
 from orchestrator.validation import interface
 from plant import native
 from tests.test_external_hosts import ECOS_COMPARED, needs_ecos, needs_libcosim, run_ecos
+from tests.test_validation import run_cli
 
 MODELS = tuple(native_build.MODELS)
 OK, WARNING, DISCARD, ERROR = range(4)
@@ -109,15 +109,6 @@ def test_build_description_lists_what_the_binary_is_compiled_from(fmu_dir, tmp_p
 def build(native_builds):
     """The session's build folder (tests/conftest.py `native_builds`)."""
     return native_builds
-
-
-def run_cli(argv, capsys):
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    return code, capsys.readouterr().out
 
 
 @pytest.mark.slow

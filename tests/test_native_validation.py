@@ -17,8 +17,8 @@ pytestmark = pytest.mark.slow
 
 from fmus import build_cache, native_build
 from orchestrator import runs, scenarios, validation
-from orchestrator.cli import main
 from plant import native
+from tests.test_validation import run_cli
 
 MODELS = validation.MODELS
 SSDS = {f"{name}.ssp": scenarios.SSD_DIR / f"{name}.ssd" for name in scenarios.SCENARIOS}
@@ -43,16 +43,6 @@ def build(native_builds, tmp_path_factory):
     root = tmp_path_factory.mktemp("native_kit") / "build"
     shutil.copytree(native_builds, root)
     return root
-
-
-def run_cli(argv, capsys):
-    """(exit code, stdout) of `spacerobot <argv>`."""
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    return code, capsys.readouterr().out
 
 
 @pytest.mark.parametrize("model", MODELS)
