@@ -542,9 +542,13 @@ def build_trivial_native(fmu_dir: Path, out_dir: Path, cc: str) -> dict:
 
 
 # libcosim stepping an SSP (no observer), in a child process: the best of `repeats` of the time of
-# ex.step(n) after the first step (which initializes), per step; JSON on the last line.
+# ex.step(n) after the first step (which initializes), per step; JSON on the last line. With "pin",
+# the process (and so libcosim's thread pool, created later) is confined to one CPU first, as
+# `taskset -c 0` would (docs/hosts.md: on this 2-core VM its threads cost less on one core).
 _LIBCOSIM_TIMING = """
-import json, sys, time
+import json, os, sys, time
+if sys.argv[5] == "pin":
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import log_output_level, CosimLogLevel
 ssp, step, n, repeats = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
@@ -563,16 +567,17 @@ print(json.dumps({"per_step_s": best}))
 """
 
 
-def libcosim_per_step(ssp: Path, h: float, n: int, repeats: int):
-    """libcosim's time per step on `ssp` (its fixed-step Jacobi algorithm, its thread pool), or
-    None (with the reason printed) without libcosimpy."""
+def libcosim_per_step(ssp: Path, h: float, n: int, repeats: int, pin: bool = False):
+    """libcosim's time per step on `ssp` (its fixed-step Jacobi algorithm, its thread pool; with
+    `pin`, the whole process on one CPU), or None (with the reason printed) without libcosimpy."""
     import subprocess
     try:
         import libcosimpy  # noqa: F401
     except ImportError:
         print("    libcosim: libcosimpy not installed (pip install -e '.[external]'): not measured")
         return None
-    res = subprocess.run([sys.executable, "-c", _LIBCOSIM_TIMING, str(ssp), repr(h), str(n), str(repeats)],
+    res = subprocess.run([sys.executable, "-c", _LIBCOSIM_TIMING, str(ssp), repr(h), str(n), str(repeats),
+                          "pin" if pin else "free"],
                          capture_output=True, text=True, timeout=3600)
     if res.returncode != 0:
         print(f"    libcosim failed on {ssp.name}: {res.stderr.strip()[-500:]}")
@@ -635,26 +640,27 @@ def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, 
         # interleaved within each repeat (the machine is shared: a disturbance then hits all alike)
         # (no bare loop on the real FMUs: it exchanges nothing, so the plant would run open loop)
         best = {k: float("inf") for k in ("py_floor", "triv_bare", "triv_master", "nat_master", "libcosim",
-                                          "libcosim_floor")}
+                                          "libcosim_floor", "libcosim_pinned", "libcosim_floor_pinned")}
         setup = float("inf")
         # libcosim is Jacobi: the paper's 50 us is beyond its Jacobi limit (17 us,
         # orchestrator/stability.py), so at 10 us (one RK4 substep either way: h_max 56 us)
         h_lc, n_lc = (1e-5 if name.startswith("paper") else h), n
         for _ in range(repeats):
-            lc = libcosim_per_step(nat_ssp / f"{name}.ssp", h_lc, n_lc, 1)
-            if lc is not None:
-                best["libcosim"] = min(best["libcosim"], lc)
-                best["libcosim_floor"] = min(best["libcosim_floor"],
-                                             libcosim_per_step(triv_ssp / f"{name}.ssp", h_lc, n_lc, 1) or math.inf)
+            for pin, sfx in ((False, ""), (True, "_pinned")):
+                lc = libcosim_per_step(nat_ssp / f"{name}.ssp", h_lc, n_lc, 1, pin)
+                if lc is not None:
+                    best["libcosim" + sfx] = min(best["libcosim" + sfx], lc)
+                    best["libcosim_floor" + sfx] = min(best["libcosim_floor" + sfx], libcosim_per_step(
+                        triv_ssp / f"{name}.ssp", h_lc, n_lc, 1, pin) or math.inf)
             best["py_floor"] = min(best["py_floor"], _bare_per_step(_spec_for(name, ssp_dir, twins["bare"]), h, T, 1))
             best["triv_bare"] = min(best["triv_bare"], _bare_per_step(_spec_for(name, ssp_dir, trivial), h, T, 1))
             best["triv_master"] = min(best["triv_master"], _master_per_step(_spec_for(name, ssp_dir, trivial), h, T, 1)[0])
             per_step, set_up = _master_per_step(_spec_for(name, ssp_dir, nat), h, T, 1)
             if per_step < best["nat_master"]:
                 best["nat_master"], setup = per_step, set_up
-        py_floor, triv_bare, triv_master, nat_master, lc, lc_floor = (best[k] for k in best)
-        lc = None if math.isinf(lc) else lc
-        lc_floor = None if math.isinf(lc_floor) else lc_floor
+        best = {k: None if math.isinf(v) else v for k, v in best.items()}
+        py_floor, triv_bare, triv_master, nat_master = (best[k] for k in ("py_floor", "triv_bare", "triv_master",
+                                                                          "nat_master"))
         ours_master, _ = _master_per_step(_spec_for(name, ssp_dir), h, T, 1)
         lc_py = libcosim_per_step(ssp_dir / f"{name}.ssp", h_lc, max(1, n_lc // 10), 1) \
             if not name.startswith("paper") else None
@@ -669,14 +675,17 @@ def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, 
         print(f"    native FMUs in our master {nat_master * 1e6:7.1f} = "
               f"{nat_master / py_floor:.2f} x the pythonfmu floor" +
               (f"  ({verdict(nat_master / py_floor, 'native_paper_over_pythonfmu_floor')})" if name.startswith("paper") else ""))
-        if lc is not None:
-            print(f"    native FMUs in libcosim (Jacobi, {h_lc * 1e6:g} us, {n_lc} steps) {lc * 1e6:7.1f} = "
-                  f"{lc / py_floor:.2f} x the pythonfmu floor" +
-                  (f"  ({verdict(lc / py_floor, 'native_paper_libcosim_over_pythonfmu_floor')})" if name.startswith("paper") else ""))
-        if lc_floor is not None:
-            print(f"    libcosim's own floor (the five trivial native FMUs, same SSD and step) {lc_floor * 1e6:7.1f} = "
-                  f"{lc_floor / py_floor:.2f} x the pythonfmu floor; the models' share in libcosim "
-                  f"{((lc or lc_floor) - lc_floor) * 1e6:.1f}")
+        for sfx, how in (("", "its threads free"), ("_pinned", "the process on one CPU")):
+            lc, lc_floor = best["libcosim" + sfx], best["libcosim_floor" + sfx]
+            if lc is not None:
+                print(f"    native FMUs in libcosim (Jacobi, {h_lc * 1e6:g} us, {n_lc} steps, {how}) {lc * 1e6:7.1f} = "
+                      f"{lc / py_floor:.2f} x the pythonfmu floor" +
+                      (f"  ({verdict(lc / py_floor, 'native_paper_libcosim_over_pythonfmu_floor')})"
+                       if name.startswith("paper") else ""))
+            if lc_floor is not None:
+                print(f"      libcosim's own floor (the five trivial native FMUs, same SSD and step) {lc_floor * 1e6:7.1f} "
+                      f"= {lc_floor / py_floor:.2f} x the pythonfmu floor; the models' share in libcosim "
+                      f"{((lc or lc_floor) - lc_floor) * 1e6:.1f}")
         print(f"    where our master's time goes per step: the raw ctypes calls {triv_bare * 1e6:.1f} (trivial FMUs, "
               f"bare loop), the master's Python {(triv_master - triv_bare) * 1e6:.1f} (trivial FMUs, master - bare "
               f"loop), the five models' own work {(nat_master - triv_master) * 1e6:.1f} (native - trivial, in our master)")
@@ -686,9 +695,13 @@ def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, 
                          trivial_native_bare_us=triv_bare * 1e6, trivial_native_master_us=triv_master * 1e6,
                          native_master_us=nat_master * 1e6,
                          native_master_over_pythonfmu_floor=nat_master / py_floor,
-                         libcosim_step=h_lc, native_libcosim_us=lc * 1e6 if lc is not None else None,
-                         native_libcosim_over_pythonfmu_floor=lc / py_floor if lc is not None else None,
-                         trivial_native_libcosim_us=lc_floor * 1e6 if lc_floor is not None else None,
+                         libcosim_step=h_lc,
+                         **{f"{what}{sfx}_us": best[key + sfx] * 1e6 if best[key + sfx] is not None else None
+                            for sfx in ("", "_pinned")
+                            for what, key in (("native_libcosim", "libcosim"), ("trivial_native_libcosim",
+                                                                                 "libcosim_floor"))},
+                         **{f"native_libcosim{sfx}_over_pythonfmu_floor": best["libcosim" + sfx] / py_floor
+                            if best["libcosim" + sfx] is not None else None for sfx in ("", "_pinned")},
                          native_wall20_s=wall20, extrapolated=bool(ext))
     if monolithic_wall20 is None:
         from orchestrator.monolithic import MonolithicConfig, simulate

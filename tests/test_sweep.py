@@ -568,7 +568,7 @@ def test_ctrl_c_keeps_the_finished_points(tmp_path):
 
 
 # ------------------------------------------------------------------------------ the studies
-STUDIES = ("fidelity", "monte_carlo", "stable_step_map")
+STUDIES = ("fidelity", "monte_carlo", "monte_carlo_robust", "stable_step_map")
 
 
 @pytest.mark.parametrize("name", STUDIES + ("fidelity_check",))
@@ -583,6 +583,19 @@ def test_shipped_study_and_its_quick_variant_agree(name):
         assert set(v) <= set(full.grid[k])
     if name == "fidelity":
         assert len(design(full)) >= 200                 # "hundreds of points", both controllers
+
+
+def test_monte_carlo_robust_draws_monte_carlos_samples():
+    """The robust term's Monte Carlo study is run on monte_carlo.toml's samples (docs/sweeps.md puts
+    the three controllers side by side sample by sample): the same values, bitwise (one seed and
+    one key per stream, spec.design), and its bound k_r covers the widest width drawn."""
+    robust = design(load_spec(sweep.spec_path("monte_carlo_robust")))
+    paper = [p for p in design(load_spec(sweep.spec_path("monte_carlo"))) if p.values[sweep.APPROXIMATOR_KEY]]
+    assert [p.values for p in robust] == [{k: v for k, v in p.values.items() if k != sweep.APPROXIMATOR_KEY}
+                                          for p in paper]
+    spec = load_spec(sweep.spec_path("monte_carlo_robust"))
+    widest = max(abs(v) for p in robust for k, v in p.values.items() if k.startswith("actuator.b_"))
+    assert spec.fixed["slow_controller.robust_gain"] >= widest and spec.scenario == "paper_wAFA_robust"
 
 
 def test_fidelity_check_runs_the_fidelity_studys_points():
@@ -611,6 +624,7 @@ def test_quick_studies_run(client, tmp_path):
     paths at a fifth of the time (the quick variants as shipped: docs/sweeps.md)."""
     expect = {"fidelity": ["histograms.png", "wafa_vs_woafa.png", "scatter_e_max_q1.png"],
               "monte_carlo": ["histograms.png", "wafa_vs_woafa.png"],
+              "monte_carlo_robust": ["histograms.png"],
               "stable_step_map": ["heatmap_stable_step.png"]}
     for name in STUDIES:
         out = tmp_path / name

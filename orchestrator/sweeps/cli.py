@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .spec import SweepSpecError, spec_path
+from .spec import SweepSpecError, shipped_studies, spec_path
 
 __all__ = ["register", "cmd_sweep"]
 
@@ -47,8 +47,8 @@ def register(subparsers) -> None:
         description="Run every point of a sweep spec (TOML, docs/sweeps.md) on a Dask cluster: a local one by "
                     "default, or a running one (--scheduler). Finished points are cached in OUT/points and "
                     "reused by the same command; Ctrl-C keeps them.")
-    p.add_argument("spec", help="the spec file, or a shipped study (orchestrator/studies/): fidelity, "
-                                "fidelity_check, monte_carlo, stable_step_map")
+    p.add_argument("spec", help="the spec file, or a shipped study (orchestrator/studies/): "
+                                + ", ".join(shipped_studies()))
     p.add_argument("--quick", action="store_true", help="the spec's _quick variant (a minute or two)")
     p.add_argument("--out", help="output folder (default out/sweep/<spec name>)")
     p.add_argument("--workers", type=int, help="local cluster: worker processes (default: one per core)")

@@ -18,7 +18,7 @@ from ..runs import FMU_KINDS
 from ..errors import SweepSpecError
 
 __all__ = ["SweepSpecError", "Setting", "KINDS", "SETTINGS", "key_table", "Distribution", "SweepSpec", "Point",
-           "design", "spec_path", "STUDIES_DIR", "APPROXIMATOR_KEY"]
+           "design", "spec_path", "shipped_studies", "STUDIES_DIR", "APPROXIMATOR_KEY"]
 
 STUDIES_DIR = Path(__file__).resolve().parent.parent / "studies"
 APPROXIMATOR_KEY = "slow_controller.use_approximator"
@@ -285,6 +285,11 @@ def spec_path(name: str, quick: bool = False) -> Path:
             raise SweepSpecError(f"--quick: no quick variant {q} of {p}")
         p = q
     if not p.is_file():
-        shipped = sorted(s.stem for s in STUDIES_DIR.glob("*.toml") if not s.stem.endswith("_quick"))
-        raise SweepSpecError(f"sweep spec {name!r} not found (a .toml file, or a shipped study: {', '.join(shipped)})")
+        raise SweepSpecError(f"sweep spec {name!r} not found (a .toml file, or a shipped study: "
+                             f"{', '.join(shipped_studies())})")
     return p
+
+
+def shipped_studies() -> List[str]:
+    """The names of the shipped studies (orchestrator/studies/*.toml without their _quick variants)."""
+    return sorted(s.stem for s in STUDIES_DIR.glob("*.toml") if not s.stem.endswith("_quick"))
