@@ -23,15 +23,16 @@ parser.add_argument("--no-build", action="store_true", help="use the FMUs in --b
 args = parser.parse_args()
 
 shipped = orchestrator.load_system("practical_wAFA", build_dir=args.build_dir, build=not args.no_build)
-fmu = args.fmu
-if fmu is None:
-    from fmus.native_build import build_model
-    fmu = build_model("DeadZoneActuator", shipped.components["actuator"], Path(tempfile.mkdtemp()))
-print(f"actuator: {fmu}")
+with tempfile.TemporaryDirectory() as tmp:      # the stand-in's build folder, removed at the end
+    fmu = args.fmu
+    if fmu is None:
+        from fmus.native_build import build_model
+        fmu = build_model("DeadZoneActuator", shipped.components["actuator"], Path(tmp))
+    print(f"actuator: {fmu}")
 
-mine = shipped.replace("actuator", fmu)        # checked: every connection's variable and unit
-ours = orchestrator.simulate(shipped, stop_time=args.stop_time, build=False)
-theirs = orchestrator.simulate(mine, stop_time=args.stop_time, build=False)
+    mine = shipped.replace("actuator", fmu)        # checked: every connection's variable and unit
+    ours = orchestrator.simulate(shipped, stop_time=args.stop_time, build=False)
+    theirs = orchestrator.simulate(mine, stop_time=args.stop_time, build=False)
 
 for name in ("actuator.tau1", "plant.q1"):
     diff = np.max(np.abs(theirs[name] - ours[name]))

@@ -214,6 +214,19 @@ def main(argv=None):
             signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _parse(parser, argv):
+    """The parsed command line; after `ecos` every word goes to the ecos tool unchanged, options
+    first (`spacerobot ecos --help`): argparse's REMAINDER would read a leading option as ours."""
+    i = 0
+    while i < len(argv) and argv[i].startswith("--build-dir"):
+        i += 1 if "=" in argv[i] else 2
+    if i < len(argv) and argv[i] == "ecos":
+        args = parser.parse_args(argv[:i + 1])
+        args.ecos_args = argv[i + 1:]
+        return args
+    return parser.parse_args(argv)
+
+
 def _main(argv=None):
     parser = argparse.ArgumentParser(prog="spacerobot", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -275,7 +288,7 @@ def _main(argv=None):
             continue
         module.register(sub)
 
-    args = parser.parse_args(argv)
+    args = _parse(parser, sys.argv[1:] if argv is None else list(argv))
     try:
         _check_locations(args)
         args.func(args)

@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
+from fmus.registry import FMUS
 from orchestrator import hosts, scenarios
 from orchestrator.fmu import Fmu
 from orchestrator.master import CoSimulation
@@ -318,7 +319,7 @@ def test_c_host_without_site_packages_fails_at_instantiate(c_host, plant_unzippe
 
 # ---------------------------------------------------------------- every FMU exits cleanly
 HEAP_MESSAGE = ("free()", "corrupted", "double free", "malloc()", "munmap_chunk", "Segmentation fault")
-ALL_FMUS = ["SpaceRobotPlant", "Reference", "SlowController", "FastController", "DeadZoneActuator"]
+ALL_FMUS = [e.model for e in FMUS]
 EXIT_RUNS = 10
 
 

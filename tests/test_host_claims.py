@@ -253,3 +253,12 @@ def test_ecos_tool_without_debug_logging_shows_no_fmu_message(ssp_dir, tmp_path)
     out = res.stdout + res.stderr
     assert res.returncode == 0, out[-2000:]
     assert "100% complete" in out and "is beyond" not in out and "small-deflection" not in out, out[-2000:]
+
+
+@needs_ecos
+def test_ecos_wrapper_passes_leading_options_to_ecos():
+    """`spacerobot ecos --help` is ecos's help, not ours (argparse's REMAINDER would have read
+    the leading option as ours: "unrecognized arguments: --help")."""
+    res = subprocess.run([sys.executable, "-m", "orchestrator.cli", "ecos", "--help"], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0 and "Usage:" in res.stdout and "SUBCOMMAND" in res.stdout, res.stdout + res.stderr
