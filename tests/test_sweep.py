@@ -571,7 +571,7 @@ def test_ctrl_c_keeps_the_finished_points(tmp_path):
 STUDIES = ("fidelity", "monte_carlo", "monte_carlo_robust", "stable_step_map")
 
 
-@pytest.mark.parametrize("name", STUDIES + ("fidelity_check",))
+@pytest.mark.parametrize("name", STUDIES + ("fidelity_check", "fidelity_robust_check"))
 def test_shipped_study_and_its_quick_variant_agree(name):
     """The quick variant is the study with fewer samples or grid values, or a shorter run: same
     kind, scenario, keys and distributions."""
@@ -598,21 +598,31 @@ def test_monte_carlo_robust_draws_monte_carlos_samples():
     assert spec.fixed["slow_controller.robust_gain"] >= widest and spec.scenario == "paper_wAFA_robust"
 
 
-def test_fidelity_check_runs_the_fidelity_studys_points():
-    """fidelity_check.toml's points are samples of fidelity.toml (its design, the same values to
+@pytest.mark.parametrize("name", ["fidelity_check", "fidelity_robust_check"])
+def test_fidelity_checks_run_the_fidelity_studys_points(name):
+    """The check studies' points are samples of fidelity.toml (its design, the same values to
     1e-12 relative: a log-uniform draw goes through numpy's SIMD log/exp, which differ by an ulp
     between numpy versions and CPUs; measured: fuzzy_width 3.1953617302100517 written, ...052
-    drawn with numpy 2.4 here)."""
-    check = load_spec(sweep.spec_path("fidelity_check"))
+    drawn with numpy 2.4 here); the robust check's bound k_r is each point's own: the margin
+    times the remainder bound of controllers/chosen_values.py, to its 3 written decimals."""
+    from controllers import chosen_values as cv
+    check = load_spec(sweep.spec_path(name))
     drawn = [{k: v for k, v in p.values.items() if k != sweep.APPROXIMATOR_KEY}
              for p in design(load_spec(sweep.spec_path("fidelity")))]
+    gain = "slow_controller.robust_gain"
 
     def same(a, b):
         return a.keys() == b.keys() and all(
             a[k] == b[k] if isinstance(a[k], (bool, str)) else float(a[k]) == pytest.approx(float(b[k]), rel=1e-12)
             for k in a)
 
+    assert check.points
     for p in check.points:
+        if name == "fidelity_robust_check":
+            bound = max(max(p[f"actuator.m_r{j}"] * p[f"actuator.b_r{j}"], -p[f"actuator.m_l{j}"] * p[f"actuator.b_l{j}"])
+                        for j in (1, 2))
+            assert p[gain] == pytest.approx(cv.ROBUST_MARGIN * bound, abs=5e-4)
+        p = {k: v for k, v in p.items() if k != gain}
         assert any(same(p, d) for d in drawn), p
 
 
