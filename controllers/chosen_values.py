@@ -66,12 +66,22 @@ FAST_SAMPLE_PERIOD = 1e-3         # s, sample period of the discrete LQR design
 
 # --- robust anti-dead-zone term (NOT IN THE PAPER; controllers/dsc.py, off by default) ---------
 # tau_c,j -= k_r tanh(sigma_j / eps), sigma = c1 s1 - lambda_r v2d' / c1, on the joints. The dead zone is m v + d(v) with
-# |d(v)| <= m max(b_r, -b_l) (Wang et al. 2004); k_r must exceed that bound for the term to push
-# a joint through the dead band. Default: 10 % above the bound of the widths and slopes above,
-# so the default follows the dead zone chosen here (docs/chosen_values.md).
+# |d(v)| <= m max(b_r, -b_l) (Wang et al. 2004); the term acts on the command, before the slope m, so
+# it must exceed |d| / m = max(b_r, -b_l), the widest dead band in command units, to push a joint
+# through the band (at rest a joint stops once |201 s1 + k_r tanh(c1 s1 / eps)| < b:
+# docs/chosen_values.md). A bound set from m b instead falls short where m < 1 (the fidelity
+# study's sample 99: b_r1 = 12.4, m_r1 = 0.81). Default: 10 % above the bound of the widths above,
+# so the default follows the dead zone chosen here.
 ROBUST_MARGIN = 1.1
-ROBUST_BOUND = max(max(m * -b for m, b in zip(DEAD_ZONE_M_L, DEAD_ZONE_B_L)),
-                   max(m * b for m, b in zip(DEAD_ZONE_M_R, DEAD_ZONE_B_R)))    # N m, |d(v)| <= this
+
+
+def robust_bound(b_r, b_l) -> float:
+    """The widest dead band of the joints in command units, max_j max(b_r,j, -b_l,j) (N m): what
+    the robust term's k_r must exceed (docs/chosen_values.md)."""
+    return max(max(b_r), max(-b for b in b_l))
+
+
+ROBUST_BOUND = robust_bound(DEAD_ZONE_B_R, DEAD_ZONE_B_L)                         # N m
 ROBUST_GAIN = ROBUST_MARGIN * ROBUST_BOUND                                        # N m
 ROBUST_WIDTH = 2e-3               # rad/s, boundary layer eps of the tanh
 ROBUST_RATE_WEIGHT = 1.0          # weight of the filtered rate in the surface c1 s1 - lambda_r v2d' / c1

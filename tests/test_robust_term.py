@@ -70,12 +70,15 @@ def test_off_by_default_and_labelled_as_ours():
 
 
 def test_default_gain_bounds_the_dead_zones_remainder():
-    """D(v) = m v + d(v), |d| <= m max(b_r, -b_l) (Wang et al. 2004): k_r above that bound for
-    the dead zone every shipped scenario binds (the default one: no scenario sets actuator.*)."""
+    """D(v) = m v + d(v), |d| <= m max(b_r, -b_l) (Wang et al. 2004), and the term acts on the
+    command, before the slope: k_r above |d| / m = the widest band in command units for the dead
+    zone every shipped scenario binds (the default one: no scenario sets actuator.*); with a
+    slope below 1 a bound of m b would not be (robust_bound is not m b)."""
     assert not any("actuator" in sc.parameters for sc in scenarios.SCENARIOS.values())
     dz = DeadZoneParameters()
-    bound = max(max(m * -b for m, b in zip(dz.m_l, dz.b_l)), max(m * b for m, b in zip(dz.m_r, dz.b_r)))
+    bound = max(max(-b for b in dz.b_l), max(dz.b_r))
     assert cv.ROBUST_GAIN == pytest.approx(cv.ROBUST_MARGIN * bound, rel=1e-15) and cv.ROBUST_MARGIN > 1
+    assert cv.robust_bound([12.4, 3.0], [-8.4, -4.0]) == 12.4      # fidelity sample 99: m_r1 0.81 x 12.4 = 10.1
 
 
 def test_term_is_minus_gain_tanh_on_the_joints_only():

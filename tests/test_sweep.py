@@ -604,7 +604,7 @@ def test_fidelity_checks_run_the_fidelity_studys_points(name):
     1e-12 relative: a log-uniform draw goes through numpy's SIMD log/exp, which differ by an ulp
     between numpy versions and CPUs; measured: fuzzy_width 3.1953617302100517 written, ...052
     drawn with numpy 2.4 here); the robust check's bound k_r is each point's own: the margin
-    times the remainder bound of controllers/chosen_values.py, to its 3 written decimals."""
+    times the widest band (chosen_values.robust_bound), to its 3 written decimals."""
     from controllers import chosen_values as cv
     check = load_spec(sweep.spec_path(name))
     drawn = [{k: v for k, v in p.values.items() if k != sweep.APPROXIMATOR_KEY}
@@ -619,8 +619,7 @@ def test_fidelity_checks_run_the_fidelity_studys_points(name):
     assert check.points
     for p in check.points:
         if name == "fidelity_robust_check":
-            bound = max(max(p[f"actuator.m_r{j}"] * p[f"actuator.b_r{j}"], -p[f"actuator.m_l{j}"] * p[f"actuator.b_l{j}"])
-                        for j in (1, 2))
+            bound = cv.robust_bound([p[f"actuator.b_r{j}"] for j in (1, 2)], [p[f"actuator.b_l{j}"] for j in (1, 2)])
             assert p[gain] == pytest.approx(cv.ROBUST_MARGIN * bound, abs=5e-4)
         p = {k: v for k, v in p.items() if k != gain}
         assert any(same(p, d) for d in drawn), p
