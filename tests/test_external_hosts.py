@@ -241,13 +241,23 @@ TAU = [1.0, -2.0, 0.5]
 N_STEPS, STEP = 100, 1e-3
 
 
+def blas_kernel_choice():
+    """This process's OpenBLAS settings (OPENBLAS_CORETYPE and the like). OpenBLAS picks its
+    kernels by CPU unless told: on a machine whose environment sets OPENBLAS_CORETYPE=Haswell but
+    whose CPU has AVX-512, a host process without it runs numpy's linear algebra on other
+    kernels, and the plant's numbers differ from this process's in the last bits (measured: 227
+    of 505 values, by at most 1.1e-15). A host started from the user's shell inherits them."""
+    return {k: v for k, v in os.environ.items() if k.startswith("OPENBLAS_")}
+
+
 def run_c_host(host, unzipped, md, params="", tau=TAU, env=None, n_steps=N_STEPS):
     vr = {v.name: v.valueReference for v in md.modelVariables}
     inputs = ",".join(f"{vr[f'tau{i}']}={t!r}" for i, t in enumerate(tau))
     outputs = ",".join(str(vr[n]) for n in PLANT_RECORD)
     return subprocess.run([str(host), str(unzipped), md.coSimulation.modelIdentifier, md.guid, str(n_steps),
                            repr(STEP), params, inputs, outputs],
-                          env=host_environment() if env is None else env, capture_output=True, text=True,
+                          env=dict(host_environment(), **blas_kernel_choice()) if env is None else env,
+                          capture_output=True, text=True,
                           timeout=300)
 
 
@@ -273,8 +283,9 @@ def fmpy_run(fmu, params=None):
 def test_c_host_runs_the_plant_exactly_like_fmpy(c_host, plant_unzipped, fmu_dir):
     """The C host (instantiate with a logger, setup/enter/exit initialization, tau set and held,
     100 doSteps of 1 ms, q and energy read at every point, terminate, free) in a process that
-    only has the documented environment gives bitwise the numbers fmpy gives (same Python code
-    on the same doubles; %.17g round-trips)."""
+    only has the documented environment (plus this process's OpenBLAS kernel choice,
+    `blas_kernel_choice`) gives bitwise the numbers fmpy gives (same Python code on the same
+    doubles; %.17g round-trips)."""
     md = read_model_description(str(fmu_dir / "SpaceRobotPlant.fmu"))
     res = run_c_host(c_host, plant_unzipped, md)
     assert res.returncode == 0, res.stderr
