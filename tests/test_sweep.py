@@ -589,11 +589,11 @@ def test_monte_carlo_robust_draws_monte_carlos_samples():
     """The robust term's Monte Carlo study is run on monte_carlo.toml's samples (docs/sweeps.md puts
     the three controllers side by side sample by sample): the same values, bitwise (one seed and
     one key per stream, spec.design), and its bound k_r covers the widest width drawn."""
-    robust = design(load_spec(sweep.spec_path("monte_carlo_robust")))
+    spec = load_spec(sweep.spec_path("monte_carlo_robust"))
+    robust = design(spec)
     paper = [p for p in design(load_spec(sweep.spec_path("monte_carlo"))) if p.values[sweep.APPROXIMATOR_KEY]]
     assert [p.values for p in robust] == [{k: v for k, v in p.values.items() if k != sweep.APPROXIMATOR_KEY}
                                           for p in paper]
-    spec = load_spec(sweep.spec_path("monte_carlo_robust"))
     widest = max(abs(v) for p in robust for k, v in p.values.items() if k.startswith("actuator.b_"))
     assert spec.fixed["slow_controller.robust_gain"] >= widest and spec.scenario == "paper_wAFA_robust"
 
