@@ -465,12 +465,19 @@ def bench_scenarios(ssp_dir: Path, twins: dict, horizons: dict, repeats: int):
     return out
 
 
-def bench_monolithic(T: float, cosim_wall20: float):
+def monolithic_run(T: float, compiled: bool, repeats: int):
+    """The monolithic reference over T s, the run with the least wall time of `repeats` (its wall
+    moved 6.5-12.6 s between single runs on an idle machine: a ratio against one run is noise)."""
     from orchestrator.monolithic import MonolithicConfig, simulate
-    print(f"== 4. monolithic reference (BDF, rtol 1e-6), {T:g} s of the paper loop")
+    return min((simulate(MonolithicConfig(compiled=compiled, t_end=T)) for _ in range(max(1, repeats))),
+               key=lambda r: r.wall_time)
+
+
+def bench_monolithic(T: float, cosim_wall20: float, repeats: int):
+    print(f"== 4. monolithic reference (BDF, rtol 1e-6), {T:g} s of the paper loop, min of {repeats}")
     out = {}
     for compiled in (True, False):
-        r = simulate(MonolithicConfig(compiled=compiled, t_end=T))
+        r = monolithic_run(T, compiled, repeats if compiled else 1)
         wall20 = r.wall_time * 20.0 / T
         ext = "" if T >= 20 else " (extrapolated)"
         print(f"  {'compiled' if compiled else 'numpy   '}: {r.wall_time:6.2f} s ({r.nfev} right-hand sides); "
@@ -704,9 +711,7 @@ def bench_native(fmu_dir: Path, ssp_dir: Path, native_dir: Path, trivial: dict, 
                             if best["libcosim" + sfx] is not None else None for sfx in ("", "_pinned")},
                          native_wall20_s=wall20, extrapolated=bool(ext))
     if monolithic_wall20 is None:
-        from orchestrator.monolithic import MonolithicConfig, simulate
-        r = simulate(MonolithicConfig(compiled=True, t_end=mono_T))
-        monolithic_wall20 = r.wall_time * 20.0 / mono_T
+        monolithic_wall20 = monolithic_run(mono_T, True, repeats).wall_time * 20.0 / mono_T
     ratio = out["paper_wAFA"]["native_wall20_s"] / monolithic_wall20
     out["native_cosim_over_monolithic"] = ratio
     print(f"  paper, 20 s: co-simulation on native FMUs in our master {out['paper_wAFA']['native_wall20_s']:.1f} s / "
@@ -761,7 +766,7 @@ def main(argv=None):
             figures["scenarios"] = bench_scenarios(ssp_dir, twins, horizons, args.repeats)
             cosim20 = figures["scenarios"]["paper_wAFA"]["wall20_s"]
         if "monolithic" in only:
-            figures["monolithic"] = bench_monolithic(mono_T, cosim20 if cosim20 else float("nan"))
+            figures["monolithic"] = bench_monolithic(mono_T, cosim20 if cosim20 else float("nan"), args.repeats)
         if "native" in only:
             from plant import native
             cc = native.find_compiler()
